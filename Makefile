@@ -1,0 +1,20 @@
+# The two commands of the README: `make run` and `make test`. Both set up first.
+SHELL := /bin/bash
+ENV := source launch_scripts/env.sh &&
+
+.PHONY: setup run test lint relock
+
+setup:
+	@launch_scripts/setup.sh
+
+run: setup
+	@$(ENV) python launch_scripts/injector_demo.py
+
+lint: setup
+	@$(ENV) ruff check . && ruff format --check .
+
+test: setup lint
+	@$(ENV) python -m pytest $(PYTEST_ARGS)
+
+relock:
+	@launch_scripts/setup.sh --relock

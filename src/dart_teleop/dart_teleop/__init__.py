@@ -1,0 +1,1 @@
+"""Supervisor input, noise injection and recording for DART."""
