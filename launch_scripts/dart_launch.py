@@ -1,0 +1,143 @@
+"""Start nodes as real processes on a ROS domain of their own (there is no ros2 launch on PyPI).
+
+    with free_domain() as domain:
+        with NodeProcess("dart_teleop", "injector", {"mode": "gaussian"}, domain=domain) as inj:
+            ...  # talk to it over DDS with ROS_DOMAIN_ID=domain
+        inj.returncode  # 0 after a clean SIGINT shutdown
+
+Each node runs through `ros2 run` in its own session (process group), logging to a file, and
+is stopped with SIGINT, then SIGTERM, then SIGKILL, so that no process outlives its owner.
+"""
+
+import contextlib
+import fcntl
+import os
+import random
+import signal
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+LOCK_DIR = Path(tempfile.gettempdir()) / "dart_teleop-ros-domains"
+DOMAIN_IDS = range(1, 101)  # valid with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+
+
+@contextlib.contextmanager
+def free_domain():
+    """Hold a ROS_DOMAIN_ID no other user of this module holds; set it in this process too."""
+    LOCK_DIR.mkdir(exist_ok=True)
+    ids = list(DOMAIN_IDS)
+    random.shuffle(ids)
+    for domain in ids:
+        handle = open(LOCK_DIR / f"{domain}.lock", "w")  # noqa: SIM115 (held until exit)
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            continue
+        saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+        os.environ.update(graph_env(domain))
+        try:
+            yield domain
+        finally:
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+            handle.close()
+        return
+    raise RuntimeError(f"every ROS_DOMAIN_ID in {DOMAIN_IDS} is held by another run")
+
+
+def graph_env(domain: int) -> dict[str, str]:
+    return {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+def ros_value(value) -> str:
+    """A parameter value as `-p name:=VALUE` wants it: floats always with a decimal point.
+
+    rcl's YAML parser refuses a list mixing integers and doubles, and reads 1e-05 as a string.
+    """
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float | np.floating):
+        return np.format_float_positional(float(value), trim="0")
+    if isinstance(value, list | tuple | np.ndarray):
+        return "[" + ", ".join(ros_value(v) for v in value) + "]"
+    return str(value)
+
+
+def ros_args(params: dict | None = None, remaps: dict | None = None) -> list[str]:
+    args = ["--ros-args"]
+    for name, value in (params or {}).items():
+        args += ["-p", f"{name}:={ros_value(value)}"]
+    for old, new in (remaps or {}).items():
+        args += ["-r", f"{old}:={new}"]
+    return args
+
+
+class Process:
+    """A node process started from `command`, in its own session, logging to a file."""
+
+    def __init__(self, command: list[str], *, name: str, domain: int, log_dir=None):
+        self.name = name
+        log_dir = Path(log_dir or tempfile.mkdtemp(prefix="dart_teleop-"))
+        self.log_path = log_dir / f"{name}.log"
+        env = {**os.environ, **graph_env(domain), "PYTHONUNBUFFERED": "1"}
+        env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+        self.command = command
+        with open(self.log_path, "wb") as log:
+            self.process = subprocess.Popen(
+                command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+            )
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    @property
+    def returncode(self):
+        return self.process.poll()
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def log(self) -> str:
+        return self.log_path.read_text(errors="replace")
+
+    def wait_for_log(self, text: str, timeout: float = 20.0) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if text in self.log():
+                return True
+            if not self.alive():
+                return text in self.log()
+            time.sleep(0.05)
+        return False
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT (a clean rclpy shutdown), then SIGTERM, then SIGKILL, to the whole group."""
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if self.process.poll() is not None:
+                break
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.process.pid, sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.process.wait(timeout)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.process.pid, signal.SIGKILL)  # any child it left behind
+        return self.process.wait()
+
+
+class NodeProcess(Process):
+    """`ros2 run PACKAGE EXECUTABLE --ros-args -p name:=value ... -r from:=to ...`."""
+
+    def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None):
+        command = ["ros2", "run", package, executable, *ros_args(params, remaps)]
+        super().__init__(command, name=executable, domain=domain, log_dir=log_dir)

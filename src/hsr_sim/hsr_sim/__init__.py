@@ -1,0 +1,1 @@
+"""MuJoCo simulated Toyota HSR grasping in clutter."""

@@ -1,0 +1,28 @@
+"""Shared fixtures: a ROS domain of the test's own, and an rclpy context on it."""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "launch_scripts"))
+
+from dart_launch import free_domain  # noqa: E402
+
+
+@pytest.fixture
+def domain():
+    """A ROS_DOMAIN_ID no concurrent test run holds, localhost discovery only."""
+    with free_domain() as domain_id:
+        yield domain_id
+
+
+@pytest.fixture
+def ros_context(domain):
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    yield context
+    context.try_shutdown()
