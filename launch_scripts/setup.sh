@@ -20,6 +20,13 @@ debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 zsh)
 
 say() { printf 'setup: %s\n' "$*"; }
 hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }
+# Run a command with its output in a log, shown only when it fails.
+quietly() {
+    local log
+    log=$(mktemp)
+    "$@" >"$log" 2>&1 || { cat "$log"; rm -f "$log"; return 1; }
+    rm -f "$log"
+}
 
 # --- 1. Debian packages --------------------------------------------------------------
 missing=()
@@ -31,10 +38,9 @@ if ((${#missing[@]})); then
     say "installing Debian packages: ${missing[*]}"
     sudo=""
     [ "$(id -u)" -eq 0 ] || sudo=sudo
-    log=$(mktemp)
-    { $sudo apt-get update -qq && DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq \
-        --no-install-recommends "${missing[@]}"; } >"$log" 2>&1 || { cat "$log"; exit 1; }
-    rm -f "$log"
+    quietly $sudo apt-get update -qq
+    quietly $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+        --no-install-recommends "${missing[@]}"
 fi
 
 # --- 2. the virtual environment ----------------------------------------------------
@@ -46,14 +52,14 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if [ "${1:-}" = "--relock" ]; then
     say "installing requirements.in and rewriting requirements.lock"
-    "$venv/bin/pip" install -q -r requirements.in
+    quietly "$venv/bin/pip" install -q -r requirements.in
     "$venv/bin/python" launch_scripts/freeze_lock.py > requirements.lock
     rm -f "$venv/.lock-stamp"
 fi
 lock_hash=$(hash_of requirements.lock)
 if [ "$(cat "$venv/.lock-stamp" 2>/dev/null)" != "$lock_hash" ]; then
     say "installing requirements.lock into .venv"
-    "$venv/bin/pip" install -q --disable-pip-version-check -r requirements.lock
+    quietly "$venv/bin/pip" install -q --disable-pip-version-check -r requirements.lock
     echo "$lock_hash" > "$venv/.lock-stamp"
 fi
 
@@ -72,9 +78,8 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$src_hash" ]; then
     (
         cd ros2_ws
         # colcon calls setup.py through the venv's Python so the scripts' shebangs use it.
-        PATH="$venv/bin:$PATH" "$venv/bin/colcon" --log-base log build --base-paths ../src \
-            --symlink-install --event-handlers console_cohesion- summary+ >build.log 2>&1 \
-            || { cat build.log; exit 1; }
+        PATH="$venv/bin:$PATH" COLCON_DEFAULTS_FILE="$PWD/colcon_defaults.yaml" \
+            "$venv/bin/colcon" --log-base log build >build.log 2>&1 || { cat build.log; exit 1; }
         rm -f build.log
     )
     echo "$src_hash" > "$stamp"
