@@ -17,7 +17,6 @@ setup(
     description="MuJoCo simulated Toyota HSR grasping in clutter.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [
-        ],
+        "console_scripts": [],
     },
 )
