@@ -9,8 +9,15 @@ here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 marker="dart_teleop minimal ros2"
 target=$venv/bin/ros2
 
-path_without_venv=$(printf '%s' "$PATH" | tr ':' '\n' | grep -vx "$venv/bin" | paste -sd: -)
-real=$(PATH=$path_without_venv command -v ros2 || true)
+# The first ros2 on PATH outside this venv that is not a stand-in of ours (another checkout's
+# venv may be on PATH too).
+real=""
+for candidate in $(type -ap ros2 || true); do
+    [ "$(dirname "$candidate")" != "$venv/bin" ] || continue
+    ! grep -q "$marker" "$candidate" 2>/dev/null || continue
+    real=$candidate
+    break
+done
 if [ -n "$real" ]; then
     if [ -f "$target" ] && grep -q "$marker" "$target"; then
         rm "$target"

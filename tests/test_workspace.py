@@ -92,6 +92,13 @@ def test_install_ros2_never_replaces_a_real_one(tmp_path):
     assert shim.startswith(f"#!{venv}/bin/python\n") and "dart_teleop minimal ros2" in shim
     assert run(install, env={"PATH": base_path}).stdout == ""  # nothing to do the second time
 
+    other_checkout = tmp_path / "other" / "bin"  # another clone's stand-in is not a real ros2
+    other_checkout.mkdir(parents=True)
+    (other_checkout / "ros2").write_text(shim)
+    (other_checkout / "ros2").chmod(0o755)
+    out = run(install, env={"PATH": f"{other_checkout}:{base_path}"})
+    assert out.stdout == "" and (venv / "bin" / "ros2").read_text() == shim
+
     real_dir = tmp_path / "opt_ros"  # a real ros2 elsewhere on PATH wins, ours is removed
     real_dir.mkdir()
     (real_dir / "ros2").write_text("#!/bin/sh\necho real\n")
