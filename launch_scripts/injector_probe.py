@@ -71,7 +71,7 @@ class InjectorProbe:
         """The stamp the next send() will use."""
         return stamp_of(self.next_index)
 
-    def send(self, label, frame_id: str = "base_link") -> tuple[int, int]:
+    def send(self, label, frame_id: str = "base_footprint") -> tuple[int, int]:
         key = self.stamp_of_next()
         self.next_index += 1
         msg = TwistStamped()

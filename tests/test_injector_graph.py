@@ -60,7 +60,7 @@ def test_executed_minus_label_follows_sigma_and_bad_input_changes_nothing(domain
         executed = probe.execute(lab)
         assert_covariance(executed - lab, SIGMA_1)
         assert len(probe.executed) == N
-        assert {frame for _, frame in probe.executed.values()} == {"base_link"}
+        assert {frame for _, frame in probe.executed.values()} == {"base_footprint"}
 
         # 2. A new Sigma on /dart/sigma takes over.
         probe.publish_sigma(SIGMA_2)

@@ -13,7 +13,6 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -22,8 +21,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
@@ -31,6 +28,7 @@ from std_msgs.msg import Float64MultiArray
 from dart_teleop import interface
 from dart_teleop.covariance import ACTION_DIM, sigma_from_flat
 from dart_teleop.interface import action_to_twist, sigma_from_msg, twist_to_action
+from dart_teleop.node_main import run_node
 from dart_teleop.noise import NOISE_MODES, NoiseConfig, make_noise_model
 
 PENDING_LIMIT = 200  # labels (dagger) or robot commands kept while waiting for their partner
@@ -283,23 +281,7 @@ def _trim(pending: dict) -> None:
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = Injector()
-    except (ValueError, ParameterException) as err:
-        # A node that ran with a Sigma or mode other than the one asked for would record
-        # mislabelled data: refuse to start instead.
-        print(f"injector: invalid start-up parameters: {err}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(Injector, "injector", args)
 
 
 if __name__ == "__main__":
