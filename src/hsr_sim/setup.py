@@ -17,6 +17,9 @@ setup(
     description="MuJoCo simulated Toyota HSR grasping in clutter.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "sim = hsr_sim.sim_node:main",
+            "snapshot = hsr_sim.snapshot:main",
+        ],
     },
 )

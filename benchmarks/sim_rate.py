@@ -1,0 +1,99 @@
+"""Control steps per second of the sim node in lockstep versus the bare core loop.
+
+Core: HsrClutterEnv.step (physics, RGB render, success scoring) in a plain loop, no ROS.
+Node: `ros2 run hsr_sim sim` in lockstep as a separate process, answered by an instant
+responder in this process that subscribes to the head image and replies with a command
+stamped like it, over real DDS. Both use the same image size and a zero command (the episode
+never ends), measured in the same run. Target: node/core >= 0.7.
+
+    source launch_scripts/env.sh && python benchmarks/sim_rate.py [--seconds 10]
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "launch_scripts"))
+
+from dart_launch import NodeProcess, free_domain  # noqa: E402
+
+from hsr_sim.env import HsrClutterEnv  # noqa: E402
+
+TARGET = 0.7
+HORIZON = 100_000  # the largest the sim accepts: the zero-command episode never ends
+
+
+def core_rate(seconds: float, width: int, height: int) -> float:
+    with HsrClutterEnv(image_width=width, image_height=height, horizon=HORIZON) as env:
+        env.reset(0)
+        for _ in range(10):
+            env.step(np.zeros(3))
+        steps, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            env.step(np.zeros(3))
+            steps += 1
+        return steps / (time.perf_counter() - start)
+
+
+def node_rate(seconds: float, width: int, height: int) -> float:
+    with free_domain() as domain:
+        params = {"image_width": width, "image_height": height, "horizon": HORIZON, "seed": 0}
+        with NodeProcess("hsr_sim", "sim", params, domain=domain) as sim:
+            context = rclpy.Context()
+            rclpy.init(context=context, domain_id=domain)
+            try:
+                node = rclpy.create_node("instant_responder", context=context)
+                executor = SingleThreadedExecutor(context=context)
+                executor.add_node(node)
+                qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+                pub = node.create_publisher(TwistStamped, "hsr/cmd_vel", qos)
+                received = []
+
+                def answer(image: Image) -> None:
+                    command = TwistStamped()
+                    command.header.stamp = image.header.stamp
+                    pub.publish(command)
+                    received.append(time.perf_counter())
+
+                node.create_subscription(Image, "hsr/head_camera/image_raw", answer, qos)
+                deadline = time.monotonic() + 60
+                while len(received) < 20:  # connected and warm (the sim resends unanswered)
+                    if time.monotonic() > deadline or not sim.alive():
+                        raise RuntimeError(f"the sim did not answer: {sim.log()}")
+                    executor.spin_once(timeout_sec=0.1)
+                start, first = time.perf_counter(), len(received)
+                while time.perf_counter() - start < seconds:
+                    executor.spin_once(timeout_sec=0.1)
+                return (len(received) - first) / (time.perf_counter() - start)
+            finally:
+                context.try_shutdown()
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--width", type=int, default=128)
+    parser.add_argument("--height", type=int, default=128)
+    args = parser.parse_args(argv)
+    core = core_rate(args.seconds, args.width, args.height)
+    node = node_rate(args.seconds, args.width, args.height)
+    ratio = node / core
+    print(f"image {args.width}x{args.height}, {args.seconds:g} s each")
+    print(f"core loop (step + render, no ROS): {core:8.1f} steps/s")
+    print(f"sim node, lockstep over DDS:       {node:8.1f} steps/s")
+    verdict = "met" if ratio >= TARGET else "NOT met"
+    print(f"ratio node/core: {ratio:.3f} (target >= {TARGET}: {verdict})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

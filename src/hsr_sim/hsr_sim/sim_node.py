@@ -1,0 +1,334 @@
+"""The sim node: serves the MuJoCo HSR world over ROS, per the interface contract.
+
+  pub  /clock                        sim time (this node is the clock; it runs on wall time)
+  pub  hsr/head_camera/image_raw     rgb8, stamped with the observation's sim time
+  pub  hsr/head_camera/camera_info
+  pub  hsr/joint_states              base_x, base_y, base_theta and the held arm/head joints
+  pub  hsr/objects                   PoseArray in `world`, goal first (param object_names)
+  pub  hsr/episode                   DiagnosticStatus, latched: episode, seed, step, done, ...
+  sub  hsr/cmd_vel                   TwistStamped [vx, vy, wz] in the base frame
+  srv  hsr/reset                     Trigger: start the next episode (the reply names its seed)
+
+lockstep:=true  publish observation k, wait for the command stamped k, step, publish k+1.
+lockstep:=false step at control_rate_hz on wall time with the latest command; a zero command
+                after watchdog_timeout seconds without a new one.
+Sim time runs on across episodes, so stamps are unique and /clock never goes back.
+"""
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Pose, PoseArray, TwistStamped
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_srvs.srv import Trigger
+
+from hsr_sim import model as world
+from hsr_sim.env import HsrClutterEnv
+
+IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+EPISODE_QOS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+RESEND_PERIOD = 1.0  # s of wall time: lockstep republishes an unanswered observation
+
+
+def _float_range(low, high):
+    return ParameterDescriptor(
+        floating_point_range=[FloatingPointRange(from_value=low, to_value=high)]
+    )
+
+
+def _int_range(low, high):
+    return ParameterDescriptor(integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
+
+
+PARAMETERS = {
+    # name: (default, descriptor, description, changeable while running)
+    "seed": (0, _int_range(0, 2**31 - 1), "seed of the next episode; later ones count up", True),
+    "image_width": (128, _int_range(16, 1920), "head camera image width in pixels", False),
+    "image_height": (128, _int_range(16, 1080), "head camera image height in pixels", False),
+    "control_rate_hz": (10.0, _float_range(0.5, 200.0), "control steps per sim second", False),
+    "horizon": (150, _int_range(1, 100_000), "steps after which an episode ends", True),
+    "lockstep": (True, ParameterDescriptor(), "wait for the command of each observation", False),
+    "watchdog_timeout": (
+        0.5,
+        _float_range(0.01, 10.0),
+        "real time: seconds without a command before the base is stopped",
+        True,
+    ),
+    "physics_substeps": (20, _int_range(1, 1000), "physics steps per control step", False),
+    "autostart": (True, ParameterDescriptor(), "start the first episode without a reset", False),
+}
+
+
+def _stamp(nanoseconds: int):
+    msg = ClockMsg()
+    msg.clock.sec, msg.clock.nanosec = divmod(nanoseconds, 1_000_000_000)
+    return msg.clock
+
+
+class Sim(Node):
+    def __init__(self, **kwargs):
+        super().__init__("sim", **kwargs)
+        for name, (default, descriptor, description, _) in PARAMETERS.items():
+            descriptor.name, descriptor.description = name, description
+            self.declare_parameter(name, default, descriptor)
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.env = HsrClutterEnv(
+            image_width=p["image_width"],
+            image_height=p["image_height"],
+            horizon=p["horizon"],
+            physics_substeps=p["physics_substeps"],
+            control_rate_hz=p["control_rate_hz"],
+        )
+        self.declare_parameter(
+            "object_names",
+            list(self.env.object_names),
+            ParameterDescriptor(
+                name="object_names",
+                description="order of the poses on hsr/objects (goal first)",
+                read_only=True,
+            ),
+        )
+        self.add_on_set_parameters_callback(self.validate_callback)
+        self.add_post_set_parameters_callback(self.apply_callback)
+        self.lockstep = p["lockstep"]
+        self.period_ns = round(1e9 / p["control_rate_hz"])
+        self.next_seed = p["seed"]
+        self.episode = -1
+        self.seed = None
+        self.running = False
+        self.offset_ns = 0  # sim time at the start of the current episode
+        self.stamp_ns = 0  # sim time of the latest observation
+        self.stamp = None  # (sec, nanosec) of the observation awaiting its command
+        self.ignored_commands = 0
+        self.command = np.zeros(3)
+        self.command_time = -math.inf  # wall time of the latest command (real-time mode)
+        self.watchdog_tripped = False
+        self.last_publish = 0.0
+        self._camera_info = self._make_camera_info()
+
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+        self.image_pub = self.create_publisher(Image, "hsr/head_camera/image_raw", IMAGE_QOS)
+        self.info_pub = self.create_publisher(
+            CameraInfo, "hsr/head_camera/camera_info", RELIABLE_QOS
+        )
+        self.joints_pub = self.create_publisher(JointState, "hsr/joint_states", 10)
+        self.objects_pub = self.create_publisher(PoseArray, "hsr/objects", 10)
+        self.episode_pub = self.create_publisher(DiagnosticStatus, "hsr/episode", EPISODE_QOS)
+        self.create_subscription(TwistStamped, "hsr/cmd_vel", self.command_callback, COMMAND_QOS)
+        self.create_service(Trigger, "hsr/reset", self.reset_callback)
+        wall = Clock(clock_type=ClockType.STEADY_TIME)
+        if self.lockstep:
+            self.create_timer(RESEND_PERIOD / 4, self.resend_callback, clock=wall)
+        else:
+            self.create_timer(self.period_ns * 1e-9, self.control_callback, clock=wall)
+        self.get_logger().info(
+            f"lockstep={self.lockstep} image={p['image_width']}x{p['image_height']} "
+            f"rate={p['control_rate_hz']} Hz horizon={p['horizon']} objects={self.env.object_names}"
+        )
+        if p["autostart"]:
+            self.start_episode()
+
+    # --- parameters -------------------------------------------------------------------
+    def validate_callback(self, params) -> SetParametersResult:
+        for param in params:
+            if not PARAMETERS[param.name][3]:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"{param.name} is fixed while the sim runs; "
+                    "restart the sim to change it",
+                )
+        return SetParametersResult(successful=True)
+
+    def apply_callback(self, params) -> None:
+        for param in params:
+            if param.name == "seed":
+                self.next_seed = param.value  # the next reset starts from it
+            elif param.name == "horizon":
+                self.env.horizon = param.value
+
+    # --- episodes -----------------------------------------------------------------------
+    def reset_callback(self, request, response):
+        self.start_episode()
+        response.success = True
+        response.message = f"episode {self.episode} seed {self.seed}"
+        return response
+
+    def start_episode(self) -> None:
+        if self.episode >= 0:
+            # Sim time goes on from where the last episode stopped, one period later.
+            self.offset_ns = self.stamp_ns + self.period_ns
+        self.episode += 1
+        self.seed, self.next_seed = self.next_seed, self.next_seed + 1
+        self.observation = self.env.reset(self.seed)
+        self.info = self.env.info
+        self.running = True
+        self.command = np.zeros(3)
+        self.get_logger().info(f"episode {self.episode} seed {self.seed}")
+        self.publish_observation()
+
+    # --- commands and stepping ------------------------------------------------------------
+    def command_callback(self, msg: TwistStamped) -> None:
+        action = np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z])
+        if not np.isfinite(action).all():
+            self.get_logger().error(
+                f"command on hsr/cmd_vel is not finite ({action.tolist()}): ignored",
+                throttle_duration_sec=1.0,
+            )
+            return
+        if not self.lockstep:
+            self.command, self.command_time = action, time.monotonic()
+            return
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if not self.running or key != self.stamp:
+            self.ignored_commands += 1  # an answer to an older observation, or no episode
+            return
+        self.step(action)
+
+    def control_callback(self) -> None:
+        """Real time: one step per period with the latest command, zero once it is stale."""
+        if not self.running:
+            return
+        stale = time.monotonic() - self.command_time > self.get_parameter("watchdog_timeout").value
+        if stale and not self.watchdog_tripped and self.command.any():
+            self.get_logger().warning("no command within watchdog_timeout: stopping the base")
+        self.watchdog_tripped = stale
+        self.step(np.zeros(3) if stale else self.command)
+
+    def resend_callback(self) -> None:
+        """Lockstep: republish an observation nobody answered (a late subscriber, a lost one)."""
+        if self.running and time.monotonic() - self.last_publish > RESEND_PERIOD:
+            self.publish_observation()
+
+    def step(self, action: np.ndarray) -> None:
+        self.observation, self.info = self.env.step(action)
+        if self.info["done"]:
+            self.running = False
+            outcome = "success" if self.info["success"] else "horizon reached"
+            self.get_logger().info(
+                f"episode {self.episode} seed {self.seed}: {outcome} at step {self.info['step']}"
+            )
+        self.publish_observation()
+
+    # --- publishing -----------------------------------------------------------------------
+    def publish_observation(self) -> None:
+        obs = self.observation
+        self.stamp_ns = self.offset_ns + round(obs.time * 1e9)
+        stamp = _stamp(self.stamp_ns)
+        self.stamp = (stamp.sec, stamp.nanosec)
+        clock = ClockMsg()
+        clock.clock = stamp
+        self.clock_pub.publish(clock)
+
+        joints = JointState()
+        joints.header.stamp = stamp
+        joints.header.frame_id = "base_footprint"
+        joints.name = list(obs.joint_names)
+        joints.position = obs.joint_positions.tolist()
+        self.joints_pub.publish(joints)
+
+        objects = PoseArray()
+        objects.header.stamp = stamp
+        objects.header.frame_id = "world"
+        for x, y, z, qw, qx, qy, qz in obs.object_poses.tolist():
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = x, y, z
+            o = pose.orientation
+            o.w, o.x, o.y, o.z = qw, qx, qy, qz
+            objects.poses.append(pose)
+        self.objects_pub.publish(objects)
+
+        self._camera_info.header.stamp = stamp
+        self.info_pub.publish(self._camera_info)
+        image = Image()
+        image.header.stamp = stamp
+        image.header.frame_id = "head_camera"
+        image.height, image.width = obs.image.shape[:2]
+        image.encoding = "rgb8"
+        image.step = 3 * image.width
+        image.data = obs.image.tobytes()  # ~60x faster than assigning the array
+        self.image_pub.publish(image)
+
+        self.episode_pub.publish(self._episode_status())
+        self.last_publish = time.monotonic()
+
+    def _episode_status(self) -> DiagnosticStatus:
+        info = self.info
+        message = "running" if self.running else "success" if info["success"] else "horizon reached"
+        values = {
+            "episode": self.episode,
+            "seed": self.seed,
+            "step": info["step"],
+            "done": not self.running,
+            "success": info["success"],
+            "goal_visible": info["goal_visible"],
+            "path_clear": info["path_clear"],
+            "goal_pixels": info["goal_pixels"],
+            "stamp": self.stamp_ns,  # sim time of the observation, ns: routes stamped data
+        }
+        return DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name="hsr/episode",
+            message=message,
+            hardware_id="hsr_sim",
+            values=[
+                KeyValue(key=k, value=str(v).lower() if isinstance(v, bool) else str(v))
+                for k, v in values.items()
+            ],
+        )
+
+    def _make_camera_info(self) -> CameraInfo:
+        width, height = self.env.image_size
+        fy = 0.5 * height / math.tan(math.radians(world.CAMERA_FOVY) / 2)
+        fx, cx, cy = fy, (width - 1) / 2, (height - 1) / 2  # square pixels
+        info = CameraInfo()
+        info.header.frame_id = "head_camera"
+        info.width, info.height = width, height
+        info.distortion_model = "plumb_bob"
+        info.d = [0.0] * 5
+        info.k = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+        info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        info.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+        return info
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = Sim()
+    except (ValueError, ParameterException) as err:
+        print(f"sim: invalid start-up parameters: {err}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.env.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

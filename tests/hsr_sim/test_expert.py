@@ -1,0 +1,61 @@
+"""The algorithmic supervisor: succeeds under noise, recovers, is a function of the state."""
+
+import numpy as np
+import pytest
+
+from hsr_sim.env import HsrClutterEnv
+from hsr_sim.expert import Expert, rollout
+
+
+@pytest.fixture(scope="module")
+def env():
+    with HsrClutterEnv() as environment:
+        yield environment
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_expert_succeeds_with_low_noise(env, seed):
+    _, info = rollout(env, Expert(), seed, noise_std=0.02)
+    assert info["success"], info
+
+
+def test_expert_recovers_from_a_perturbation(env):
+    expert, kick = Expert(), np.random.default_rng(0)
+    observation = env.reset(11)
+    for step in range(env.horizon):
+        if 10 <= step < 20:  # a second of strong random pushes mid-episode
+            action = kick.uniform(-0.2, 0.2, 3)
+        else:
+            action = expert.act(observation.base_pose, observation.object_poses)
+        observation, info = env.step(action)
+        if info["done"]:
+            break
+    assert info["success"] and info["step"] > 20, info
+
+
+def test_commands_stay_within_the_limits(env):
+    expert, rng = Expert(), np.random.default_rng(1)
+    observation = env.reset(5)
+    for _ in range(20):
+        base = observation.base_pose + rng.normal(0.0, [0.1, 0.1, 0.2])
+        command = expert.act(base, observation.object_poses)
+        assert command.shape == (3,)
+        assert np.all(np.abs(command) <= expert.limits + 1e-12)
+
+
+def test_expert_is_a_function_of_the_state(env):
+    expert = Expert()
+    first = env.reset(6)
+    before = expert.act(first.base_pose, first.object_poses)
+    other = env.reset(7)
+    expert.act(other.base_pose, other.object_poses)
+    assert np.array_equal(expert.act(first.base_pose, first.object_poses), before)
+    assert np.any(before != 0.0)
+
+
+def test_bad_state_shapes_raise_value_error(env):
+    observation = env.reset(0)
+    with pytest.raises(ValueError, match=r"base_pose must have shape \(3,\)"):
+        Expert().act(observation.base_pose[:2], observation.object_poses)
+    with pytest.raises(ValueError, match=r"object_poses must have shape \(6, 7\)"):
+        Expert().act(observation.base_pose, observation.object_poses[:3])

@@ -1,0 +1,87 @@
+"""sim (lockstep), algorithmic teleop and the injector as separate processes over real DDS."""
+
+import itertools
+
+import numpy as np
+import pytest
+from dart_launch import NodeProcess
+from geometry_msgs.msg import TwistStamped
+from sim_probe import SimProbe
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture
+def probe(ros_context):
+    probe = SimProbe(ros_context)
+    yield probe
+    probe.destroy()
+
+
+def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
+    width, height = 96, 72
+    sim_params = {"seed": 100, "image_width": width, "image_height": height, "autostart": False}
+    nodes = [
+        NodeProcess("hsr_sim", "sim", sim_params, domain=domain, log_dir=tmp_path),
+        NodeProcess(
+            "dart_teleop", "teleop", {"source": "algorithmic"}, domain=domain, log_dir=tmp_path
+        ),
+        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
+    ]
+    try:
+        assert probe.spin_until(
+            lambda: (
+                probe.node.count_subscribers("dart/supervisor/cmd_vel") >= 2
+                and probe.node.count_subscribers("hsr/cmd_vel") >= 2
+                and probe.node.count_subscribers("hsr/objects") >= 1
+            ),
+            30,
+        ), [n.log() for n in nodes]
+        for episode, seed in enumerate((100, 101, 102)):
+            assert probe.reset() == f"episode {episode} seed {seed}"
+            status = probe.wait_episode_done(episode)
+            assert status["success"] == "true", status
+            assert status["goal_visible"] == "true" and status["path_clear"] == "true"
+            assert status["seed"] == str(seed)
+        assert all(n.alive() for n in nodes)
+    finally:
+        codes = [n.stop() for n in nodes]
+    assert codes == [0, 0, 0], [n.log() for n in nodes]
+
+    stamps = sorted(probe.images)
+    assert len(stamps) > 30
+    assert {img[:3] for img in probe.images.values()} == {(height, width, "rgb8")}
+    assert {len(img[3]) for img in probe.images.values()} == {height * width * 3}
+    frames = [np.frombuffer(probe.images[s][3], np.uint8) for s in stamps]
+    changed = [not np.array_equal(a, b) for a, b in itertools.pairwise(frames)]
+    assert np.mean(changed) > 0.9  # the robot moves: consecutive frames differ
+    # Lockstep: every observation but the last of each episode got a label and a command,
+    # stamped like the image; /clock went forward only.
+    answered = [s for s in stamps if s in probe.commands]
+    assert len(answered) >= len(stamps) - 3
+    assert set(probe.commands) <= set(probe.labels) <= set(stamps)
+    for s in answered:
+        np.testing.assert_allclose(probe.commands[s], probe.labels[s])  # mode none
+    assert np.all(np.diff(probe.clock) >= 0) and probe.clock[-1] > probe.clock[0]
+
+
+def test_real_time_mode_stops_the_base_after_the_watchdog(domain, probe, tmp_path):
+    params = {"lockstep": False, "control_rate_hz": 20.0, "watchdog_timeout": 0.3, "seed": 5}
+    with NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path) as sim:
+        pub = probe.node.create_publisher(TwistStamped, "hsr/cmd_vel", 10)
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0 and probe.joints, 30)
+        command = TwistStamped()
+        command.twist.linear.x = -0.1  # back away from the shelf
+        for _ in range(20):  # 1 s of commands at 20 Hz
+            pub.publish(command)
+            probe.spin_for(0.05)
+        moving = [j["base_x"] for _, j in sorted(probe.joints.items())[-5:]]
+        assert moving[-1] < moving[0] - 0.01  # it drives while commanded
+        probe.spin_for(1.0)  # no commands: the watchdog zeroes the command after 0.3 s
+        before = len(probe.joints)
+        probe.spin_for(0.5)
+        rest = [j["base_x"] for _, j in sorted(probe.joints.items())[before:]]
+        assert len(rest) >= 5  # the sim keeps stepping in real time
+        assert max(rest) - min(rest) < 1e-3
+        assert "no command within watchdog_timeout" in sim.log()
+    assert sim.returncode == 0, sim.log()
