@@ -17,6 +17,7 @@ import signal
 import subprocess
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -141,3 +142,52 @@ class NodeProcess(Process):
     def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None):
         command = ["ros2", "run", package, executable, *ros_args(params, remaps)]
         super().__init__(command, name=executable, domain=domain, log_dir=log_dir)
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of a graph: what `ros2 run` starts, with which parameters."""
+
+    package: str
+    executable: str
+    params: dict = field(default_factory=dict)
+
+
+class ChildDied(RuntimeError):
+    pass
+
+
+class Graph:
+    """Nodes started together on one domain and stopped together, last-started first."""
+
+    def __init__(self, specs: list[NodeSpec], *, domain: int, log_dir):
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.nodes = {}
+        try:
+            for spec in specs:
+                self.nodes[spec.executable] = NodeProcess(
+                    spec.package, spec.executable, spec.params, domain=domain, log_dir=log_dir
+                )
+        except BaseException:
+            self.stop()
+            raise
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    def check(self) -> None:
+        """Raise ChildDied naming the first node that exited, with the end of its log."""
+        for name, node in self.nodes.items():
+            if not node.alive():
+                tail = "\n".join(node.log().splitlines()[-15:])
+                raise ChildDied(f"{name} exited with code {node.returncode}:\n{tail}")
+
+    def stop(self, first: tuple[str, ...] = ()) -> dict[str, int]:
+        """Stop `first` (in order), then the rest, newest first; return the exit codes."""
+        order = [n for n in first if n in self.nodes]
+        order += [n for n in reversed(self.nodes) if n not in order]
+        return {name: self.nodes[name].stop() for name in order}

@@ -19,6 +19,8 @@ setup(
     entry_points={
         "console_scripts": [
             "injector = dart_teleop.injector:main",
+            "teleop = dart_teleop.teleop:main",
+            "recorder = dart_teleop.recorder:main",
         ],
     },
 )

@@ -17,6 +17,8 @@ setup(
     description="DART noise estimation, policy training and bag replay.",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
+        "console_scripts": [
+            "replay = dart_trainer.replay:main",
+        ],
     },
 )

@@ -1,0 +1,375 @@
+"""Training arrays from recorded sessions (one rosbag2 bag per episode), paired by stamp.
+
+ROS-free: reads the bags with rosbags. A session directory holds `manifest.json` (episode
+order and status) and `episode_NNNN/` bags; `discarded/` is ignored. Only episodes whose
+status is `complete` or `repaired` are read; the others (`incomplete`, still `recording`,
+`discarded`) are skipped and reported. Within an episode the images, ordered by stamp, are the
+frames. With `label_offset` k the image of frame i is paired with the label and the executed
+command of frame i + k (those stamped like frame i + k's image): the last k images have none
+(offset tail), the first k frames' labels answer no image (offset head). Sigma is the latest
+/dart/sigma logged at or before the command's stamp (the bag's first before one arrives).
+Nothing unmatched is dropped silently: each episode has an `EpisodeReport` of what could not
+be paired, and why.
+
+    data = load_session(["data/s1", "data/s2"], label_offset=5)
+    data.images[j], data.labels[j], data.executed[j], data.sigma[j], data.episode[j]
+    for ep in iter_episodes("data/s1"):  # one episode in memory at a time
+        ...
+"""
+
+import json
+import os
+import sqlite3
+import struct
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag2 import ReaderError
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
+
+__all__ = [
+    "Dataset",
+    "DatasetError",
+    "Episode",
+    "EpisodeEntry",
+    "EpisodeReport",
+    "Report",
+    "iter_episodes",
+    "list_episodes",
+    "load_session",
+    "read_episode",
+]
+
+IMAGE_TOPIC = "/hsr/head_camera/image_raw"
+LABEL_TOPIC = "/dart/supervisor/cmd_vel"
+EXECUTED_TOPIC = "/hsr/cmd_vel"
+SIGMA_TOPIC = "/dart/sigma"
+EPISODE_TOPIC = "/hsr/episode"
+TOPICS = frozenset({IMAGE_TOPIC, LABEL_TOPIC, EXECUTED_TOPIC, SIGMA_TOPIC, EPISODE_TOPIC})
+LOADABLE = ("complete", "repaired", "unlisted")  # else: incomplete, recording, discarded
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # for bags without embedded definitions
+BAG_ERRORS = (AnyReaderError, ReaderError, SerdeError, OSError, sqlite3.Error, struct.error)
+
+PathLike = str | os.PathLike
+
+
+class DatasetError(ValueError):
+    """A session, bag or message that gives no training data; the message names the path."""
+
+
+@dataclass(frozen=True)
+class EpisodeEntry:
+    session: Path  # the session directory
+    episode: int  # the episode number of the manifest
+    dir: str  # the bag's directory name in the session
+    status: str  # the manifest's (complete, repaired, ...); unlisted without a manifest
+    sigma: tuple[float, ...] | None = None  # the manifest's Sigma, used when the bag has none
+
+    @property
+    def path(self) -> Path:
+        return self.session / self.dir
+
+
+ERRORS = (
+    "images_without_label",
+    "images_without_executed",
+    "labels_without_image",
+    "executed_without_image",
+)
+NOT_ERRORS = ("terminal", "offset_head", "offset_tail", "duplicates")
+COUNTS = ("images", "samples", *ERRORS, *NOT_ERRORS)
+
+
+@dataclass(frozen=True)
+class EpisodeReport:
+    session: str
+    episode: int
+    dir: str
+    images: int  # observations in the bag
+    samples: int  # (image, label, executed) triples kept
+    images_without_label: int  # an error: the label frame has no label
+    images_without_executed: int  # an error: the label frame has no executed command
+    labels_without_image: int  # an error: a label stamped like no image
+    executed_without_image: int  # an error: an executed command stamped like no image
+    terminal: int  # by design: the label frame is the episode's done observation
+    offset_head: int  # by design: label frames before frame label_offset answer no image
+    offset_tail: int  # by design: the label frame lies past the episode's end
+    duplicates: int  # a message whose topic had its stamp already (a resent one): ignored
+
+    @property
+    def unmatched(self) -> int:
+        """The errors: what is unpaired but for the terminal observation and the offset."""
+        return sum(getattr(self, name) for name in ERRORS)
+
+
+@dataclass(frozen=True)
+class Report:
+    episodes: tuple[EpisodeReport, ...]  # loaded, in order; Dataset.episode indexes this
+    skipped: tuple[EpisodeEntry, ...]  # not loaded: incomplete, recording, discarded
+
+    @property
+    def total(self) -> dict[str, int]:
+        return {name: sum(getattr(e, name) for e in self.episodes) for name in COUNTS}
+
+    def summary(self) -> str:
+        lines = [f"{len(self.episodes)} episodes, {self.total}"]
+        for e in self.episodes:
+            if e.unmatched:
+                bad = {n: getattr(e, n) for n in ERRORS if getattr(e, n)}
+                lines.append(f"  {e.session}/{e.dir}: {bad}")
+        lines += [f"  skipped {e.path} (status {e.status})" for e in self.skipped]
+        return "\n".join(lines)
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    images: np.ndarray  # (n, H, W, 3) uint8, rgb
+    labels: np.ndarray  # (n, 3) clean labels [vx, vy, wz]
+    executed: np.ndarray  # (n, 3) executed commands
+    sigma: np.ndarray  # (n, 3, 3) Sigma in force for the executed command
+    stamps: np.ndarray  # (n,) int64 ns, the image's stamp
+    report: EpisodeReport
+
+    def __post_init__(self):
+        _check_lengths(self)
+
+
+@dataclass(frozen=True, eq=False)
+class Dataset:
+    images: np.ndarray  # (N, H, W, 3) uint8
+    labels: np.ndarray  # (N, 3)
+    executed: np.ndarray  # (N, 3)
+    sigma: np.ndarray  # (N, 3, 3)
+    episode: np.ndarray  # (N,) int64: index into report.episodes
+    stamps: np.ndarray  # (N,) int64 ns, the image's stamp
+    report: Report
+
+    def __post_init__(self):
+        _check_lengths(self)
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+
+def _check_lengths(arrays) -> None:
+    sizes = {f.name: len(getattr(arrays, f.name)) for f in fields(arrays) if f.name != "report"}
+    if len(set(sizes.values())) > 1:
+        raise ValueError(f"arrays of different lengths: {sizes}")
+
+
+def _as_paths(paths: PathLike | Sequence[PathLike]) -> list[Path]:
+    if isinstance(paths, str | os.PathLike):
+        return [Path(paths)]
+    return [Path(p) for p in paths]
+
+
+def list_episodes(paths) -> tuple[list[EpisodeEntry], list[EpisodeEntry]]:
+    """(to load, skipped) episodes of one or several sessions, in manifest order."""
+    load, skipped = [], []
+    for session in _as_paths(paths):
+        entries = _session_entries(session)
+        load += [e for e in entries if e.status in LOADABLE]
+        skipped += [e for e in entries if e.status not in LOADABLE]
+    if not load:
+        statuses = sorted({e.status for e in skipped})
+        raise DatasetError(
+            f"{', '.join(map(str, _as_paths(paths)))}: no episodes to load "
+            f"({len(skipped)} skipped, status {', '.join(statuses)})"
+        )
+    return load, skipped
+
+
+def _session_entries(session: Path) -> list[EpisodeEntry]:
+    if not session.is_dir():
+        raise DatasetError(f"{session}: no such session directory")
+    manifest = session / "manifest.json"
+    if not manifest.exists():  # a recorder that died before writing it: take the bags
+        dirs = sorted(p.name for p in session.glob("episode_*") if (p / "metadata.yaml").exists())
+        if not dirs:
+            raise DatasetError(f"{session}: no episodes (no manifest.json, no episode_* bags)")
+        return [EpisodeEntry(session, i, d, "unlisted") for i, d in enumerate(dirs)]
+    try:
+        listed = json.loads(manifest.read_text())["episodes"]
+        entries = [
+            EpisodeEntry(session, int(e["episode"]), str(e["dir"]), str(e["status"]),
+                         tuple(map(float, e["sigma"])) if e.get("sigma") else None)
+            for e in listed
+        ]  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise DatasetError(f"{manifest}: unreadable manifest: {err!r}") from err
+    if not entries:
+        raise DatasetError(f"{session}: no episodes (manifest.json lists none)")
+    return sorted(entries, key=lambda e: e.episode)
+
+
+def iter_episodes(paths, *, label_offset: int = 0) -> Iterator[Episode]:
+    """Yield each loadable episode's arrays in turn (incomplete ones: see list_episodes)."""
+    _check_offset(label_offset)
+    return _read_all(list_episodes(paths)[0], label_offset)
+
+
+def _read_all(entries: list[EpisodeEntry], label_offset: int) -> Iterator[Episode]:
+    first = None  # (bag, image shape) of the first episode with images
+    for entry in entries:
+        episode = read_episode(entry, label_offset=label_offset)
+        shape = episode.images.shape[1:]
+        if episode.report.images and first is None:
+            first = (entry.path, shape)
+        elif episode.report.images and shape != first[1]:
+            raise DatasetError(f"{entry.path}: images are {_hw(shape)}; "
+                               f"{first[0]} has {_hw(first[1])}")  # fmt: skip
+        yield episode
+
+
+def load_session(paths, *, label_offset: int = 0) -> Dataset:
+    """All loadable episodes of one or several sessions, concatenated."""
+    _check_offset(label_offset)
+    load, skipped = list_episodes(paths)
+    episodes = list(_read_all(load, label_offset))
+    shape = next((e.images.shape[1:] for e in episodes if e.report.images), (0, 0, 3))
+
+    def cat(name, tail=()):
+        parts = [getattr(e, name) for e in episodes if len(e.stamps)]
+        return np.concatenate(parts) if parts else np.empty((0, *tail))
+
+    return Dataset(
+        images=cat("images", shape).astype(np.uint8, copy=False),
+        labels=cat("labels", (3,)),
+        executed=cat("executed", (3,)),
+        sigma=cat("sigma", (3, 3)),
+        episode=np.repeat(np.arange(len(episodes)), [len(e.stamps) for e in episodes]),
+        stamps=cat("stamps").astype(np.int64, copy=False),
+        report=Report(tuple(e.report for e in episodes), tuple(skipped)),
+    )
+
+
+def _check_offset(label_offset) -> None:
+    if isinstance(label_offset, bool) or not isinstance(label_offset, int) or label_offset < 0:
+        raise DatasetError(f"label_offset must be a non-negative integer; got {label_offset!r}")
+
+
+def _hw(shape) -> str:
+    return f"{shape[0]}x{shape[1]}"
+
+
+def _stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _image(msg, bag: Path) -> np.ndarray:
+    where = f"{bag}: image at stamp {_stamp_ns(msg)}"
+    if msg.encoding != "rgb8":
+        raise DatasetError(f"{where} has encoding {msg.encoding!r}; expected 'rgb8'")
+    height, width, step, data = msg.height, msg.width, msg.step, np.asarray(msg.data)
+    if step < 3 * width or data.size < step * height:
+        raise DatasetError(f"{where}: {data.size} bytes, step {step}, do not hold {height}x{width}")
+    return data[: step * height].reshape(height, step)[:, : 3 * width].reshape(height, width, 3)
+
+
+def _read_bag(bag: Path):
+    """Images, labels and commands by stamp, Sigmas by log time, the done stamp, duplicates."""
+    if not (bag / "metadata.yaml").is_file():
+        raise DatasetError(f"{bag}: not a rosbag2 bag (no metadata.yaml)")
+    by_topic = {IMAGE_TOPIC: {}, LABEL_TOPIC: {}, EXECUTED_TOPIC: {}}
+    sigmas, done, duplicates = [], None, 0
+    try:
+        with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+            wanted = [c for c in reader.connections if c.topic in TOPICS]
+            for conn, log_ns, raw in reader.messages(connections=wanted):
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic == SIGMA_TOPIC:
+                    values = np.asarray(msg.data, dtype=float)
+                    if values.size != 9:
+                        raise DatasetError(f"{bag}: /dart/sigma at {log_ns} ns has "
+                                           f"{values.size} values; expected 9")  # fmt: skip
+                    sigmas.append((log_ns, values.reshape(3, 3)))
+                elif conn.topic == EPISODE_TOPIC:
+                    status = {kv.key: kv.value for kv in msg.values}
+                    if status.get("done") == "true" and done is None:
+                        done = int(status["stamp"]) if status.get("stamp", "").isdigit() else -1
+                else:
+                    store, stamp = by_topic[conn.topic], _stamp_ns(msg)
+                    if stamp in store:
+                        duplicates += 1
+                        continue
+                    if conn.topic == IMAGE_TOPIC:
+                        store[stamp] = _image(msg, bag)
+                    else:
+                        store[stamp] = (msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z)
+    except BAG_ERRORS as err:
+        raise DatasetError(f"{bag}: cannot read bag: {err}") from err
+    sigmas.sort(key=lambda s: s[0])
+    return *by_topic.values(), sigmas, done, duplicates
+
+
+def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
+    """One episode's bag as arrays paired by stamp, with its report."""
+    _check_offset(label_offset)
+    bag = entry.path
+    if not bag.is_dir():
+        raise DatasetError(f"{bag}: no such bag directory (episode {entry.episode}, "
+                           f"status {entry.status})")  # fmt: skip
+    images, labels, executed, sigmas, done, duplicates = _read_bag(bag)
+    frames = np.array(sorted(images), dtype=np.int64)
+    shapes = {img.shape for img in images.values()}
+    if len(shapes) > 1:
+        raise DatasetError(f"{bag}: images of different sizes: "
+                           f"{', '.join(sorted(map(_hw, shapes)))}")  # fmt: skip
+    terminal_frame = None
+    if done is not None and len(frames):
+        terminal_frame = int(np.searchsorted(frames, done)) if done in images else len(frames) - 1
+    counts = dict.fromkeys((*ERRORS, *NOT_ERRORS), 0)
+    keep, keep_at = [], []  # image frame i, label frame j = i + label_offset
+    for i in range(len(frames)):
+        j = i + label_offset
+        if j >= len(frames):
+            counts["offset_tail"] += 1
+            continue
+        stamp = int(frames[j])
+        has_label, has_executed = stamp in labels, stamp in executed
+        if j == terminal_frame and not has_label and not has_executed:
+            counts["terminal"] += 1
+            continue
+        counts["images_without_label"] += not has_label
+        counts["images_without_executed"] += not has_executed
+        if has_label and has_executed:
+            keep.append(i)
+            keep_at.append(stamp)
+    image_stamps = set(images)
+    counts["labels_without_image"] = len(labels.keys() - image_stamps)
+    counts["executed_without_image"] = len(executed.keys() - image_stamps)
+    counts["duplicates"] = duplicates
+    counts["offset_head"] = min(label_offset, len(frames))
+    report = EpisodeReport(str(entry.session), entry.episode, entry.dir, len(frames),
+                           len(keep), **counts)  # fmt: skip
+    shape = next(iter(shapes), (0, 0, 3))
+    stamps = frames[keep]
+    return Episode(
+        images=np.stack([images[s] for s in stamps.tolist()])
+        if keep
+        else np.empty((0, *shape), np.uint8),
+        labels=np.array([labels[s] for s in keep_at], dtype=float).reshape(-1, 3),
+        executed=np.array([executed[s] for s in keep_at], dtype=float).reshape(-1, 3),
+        sigma=_sigma_at(np.array(keep_at, dtype=np.int64), sigmas, entry),
+        stamps=stamps,
+        report=report,
+    )
+
+
+def _sigma_at(stamps: np.ndarray, sigmas: list, entry: EpisodeEntry) -> np.ndarray:
+    """The latest Sigma logged at or before each stamp; the bag's first one before it came."""
+    if not sigmas:
+        if entry.sigma is None or len(entry.sigma) != 9:
+            if not len(stamps):
+                return np.empty((0, 3, 3))
+            raise DatasetError(f"{entry.path}: no /dart/sigma in the bag and no 9-value sigma "
+                               "in the manifest")  # fmt: skip
+        sigmas = [(0, np.reshape(entry.sigma, (3, 3)))]
+    times = np.array([t for t, _ in sigmas], dtype=np.int64)
+    values = np.stack([s for _, s in sigmas])
+    index = np.searchsorted(times, stamps, side="right") - 1
+    return values[np.maximum(index, 0)]

@@ -1,0 +1,272 @@
+"""Collection sessions over real DDS, read back with rosbags' AnyReader (not our reader)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from dart_launch import NodeProcess, ros_args
+from rosbags.highlevel import AnyReader
+from sim_probe import SimProbe
+from stats import assert_covariance
+from std_srvs.srv import SetBool, Trigger
+
+from dart_teleop.bag import TYPESTORE
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+SIGMA = np.diag([9e-4, 4e-4, 9e-4])
+
+
+def read_episode(path: Path) -> dict:
+    by_topic = {}
+    with AnyReader([path], default_typestore=TYPESTORE) as reader:
+        for conn, _, data in reader.messages():
+            by_topic.setdefault(conn.topic, []).append(reader.deserialize(data, conn.msgtype))
+    return by_topic
+
+
+def stamp(msg) -> int:
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def action(msg) -> np.ndarray:
+    return np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z])
+
+
+def test_gaussian_session_through_the_launcher(tmp_path):
+    session = tmp_path / "data" / "gauss"
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "launch_scripts" / "collect.py"),
+            "--episodes",
+            "3",
+            "--mode",
+            "gaussian",
+            "--sigma",
+            *map(str, SIGMA.ravel()),
+            "--seed",
+            "20",
+            # Limits far above the expert's 0.2: nothing is clipped, so the noise is exactly Sigma.
+            "--max-linear",
+            "1.5",
+            "--max-angular",
+            "1.5",
+            "--data-dir",
+            str(tmp_path / "data"),
+            "--session",
+            "gauss",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=400,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "episode 3 of 3" in run.stdout and "summary: 3 episodes recorded" in run.stdout
+    manifest = json.loads((session / "manifest.json").read_text())
+    assert [e["status"] for e in manifest["episodes"]] == ["complete"] * 3
+    assert [e["seed"] for e in manifest["episodes"]] == [20, 21, 22]
+    errors = []
+    for entry in manifest["episodes"]:
+        bag = read_episode(session / entry["dir"])
+        assert {t: len(m) for t, m in bag.items()} == entry["counts"]
+        assert entry["mode"] == "gaussian" and np.allclose(entry["sigma"], SIGMA.ravel())
+        np.testing.assert_allclose(bag["/dart/sigma"][0].data, SIGMA.ravel())
+        images = {stamp(m) for m in bag["/hsr/head_camera/image_raw"]}
+        labels = {stamp(m): action(m) for m in bag["/dart/supervisor/cmd_vel"]}
+        executed = {stamp(m): action(m) for m in bag["/hsr/cmd_vel"]}
+        status = [{kv.key: kv.value for kv in m.values} for m in bag["/hsr/episode"]]
+        terminal = int(status[-1]["stamp"])
+        assert status[-1]["done"] == "true" and int(status[-1]["step"]) == entry["steps"]
+        # Every image but the terminal one has a label and an executed command, same stamp.
+        assert images - {terminal} <= set(labels) & set(executed)
+        assert set(labels) <= images and set(executed) <= images
+        assert len(images) == entry["steps"] + 1
+        assert not any(entry["unmatched"].values())
+        errors += [executed[s] - labels[s] for s in labels if s in executed and labels[s].any()]
+    errors = np.array(errors)
+    assert len(errors) > 60
+    assert_covariance(errors, SIGMA)
+
+
+def test_sigkilled_recorder_keeps_closed_episodes_and_the_open_one_is_repaired(
+    domain, ros_context, tmp_path
+):
+    data = tmp_path / "data"
+    params = {"data_dir": str(data), "session": "s", "flush_period": 0.1}
+    nodes = [
+        NodeProcess("dart_teleop", "recorder", params, domain=domain, log_dir=tmp_path),
+        NodeProcess(
+            "hsr_sim",
+            "sim",
+            {"seed": 30, "autostart": False, "horizon": 400},
+            domain=domain,
+            log_dir=tmp_path,
+        ),
+        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
+    ]
+    probe = SimProbe(ros_context)
+    try:
+        assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
+        probe.reset()  # episode 0: no teleop, so the sim waits; feed it from the probe below
+        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
+        probe.feed_labels(drive, steps=20)
+        probe.reset()  # episode 1 supersedes 0, which is closed after close_grace
+        probe.feed_labels(drive, steps=30)
+        manifest = data / "s" / "manifest.json"
+        assert probe.spin_until(  # episode 0 closed; episode 1 flushed (every 0.1 s) since
+            lambda: json.loads(manifest.read_text())["episodes"][0]["status"] == "complete", 10
+        )
+        time.sleep(0.3)
+        recorder = nodes[0]
+        os.kill(recorder.process.pid, signal.SIGKILL)
+        recorder.process.wait()
+    finally:
+        probe.destroy()
+        for node in nodes:
+            node.stop()
+    session = data / "s"
+    manifest = json.loads((session / "manifest.json").read_text())
+    assert [e["status"] for e in manifest["episodes"]] == ["complete", "recording"]
+    first, record = read_episode(session / "episode_0000"), manifest["episodes"][0]
+    images = first["/hsr/head_camera/image_raw"]
+    assert len(images) == record["counts"]["/hsr/head_camera/image_raw"] == record["steps"] + 1
+    assert record["steps"] >= 15
+    repair = subprocess.run(
+        ["ros2", "run", "dart_teleop", "recorder", "--repair", str(session)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert repair.returncode == 0, repair.stderr
+    entry = json.loads((session / "manifest.json").read_text())["episodes"][1]
+    assert entry["status"] == "repaired", entry
+    second = read_episode(session / "episode_0001")
+    images = second["/hsr/head_camera/image_raw"]
+    assert 10 <= len(images) <= 31 and entry["counts"]["/hsr/head_camera/image_raw"] == len(images)
+    assert [stamp(m) for m in images] == sorted(stamp(m) for m in images)
+    assert (session / "broken" / "episode_0001").is_dir()
+
+
+def test_pause_discard_and_refusals(domain, ros_context, tmp_path):
+    data = tmp_path / "data"
+    (data / "taken").mkdir(parents=True)
+    refused = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "dart_teleop",
+            "recorder",
+            *ros_args({"data_dir": str(data), "session": "taken"}),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert refused.returncode == 2 and "exists already; not overwriting" in refused.stderr
+    full = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "dart_teleop",
+            "recorder",
+            *ros_args({"data_dir": str(data), "session": "x", "min_free_mb": 10**9}),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert full.returncode == 2 and "below min_free_mb=1000000000" in full.stderr
+    assert not (data / "x").exists()
+
+    params = {"data_dir": str(data), "session": "s", "storage": "sqlite3"}
+    nodes = [
+        NodeProcess("dart_teleop", "recorder", params, domain=domain, log_dir=tmp_path),
+        NodeProcess(
+            "hsr_sim", "sim", {"seed": 40, "autostart": False}, domain=domain, log_dir=tmp_path
+        ),
+        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
+    ]
+    probe = SimProbe(ros_context)
+    try:
+        pause = probe.node.create_client(SetBool, "dart/recorder/pause")
+        discard = probe.node.create_client(Trigger, "dart/recorder/discard")
+        assert probe.spin_until(
+            lambda: (
+                pause.service_is_ready()
+                and discard.service_is_ready()
+                and probe.node.count_subscribers("hsr/episode") >= 2
+            ),
+            30,
+        )
+        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
+        probe.reset()
+        probe.feed_labels(drive, steps=5)
+        assert probe.call(pause, SetBool.Request(data=True)).message == "paused"
+        probe.feed_labels(drive, steps=5)
+        assert probe.call(pause, SetBool.Request(data=False)).message == "recording"
+        probe.feed_labels(drive, steps=5)
+        probe.reset()
+        probe.feed_labels(drive, steps=3)
+        reply = probe.call(discard, Trigger.Request())
+        assert reply.success and reply.message == "moved to discarded/episode_0001"
+    finally:
+        probe.destroy()
+        codes = [node.stop() for node in nodes]
+    assert codes == [0, 0, 0], [n.log() for n in nodes]
+    episodes = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
+    assert [e["status"] for e in episodes] == ["complete", "discarded"]
+    assert episodes[0]["paused"] > 0
+    images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
+    assert 8 <= len(images) <= 12  # 16 observations, about 5 of them while paused
+    assert (data / "s" / "discarded" / "episode_0001" / "metadata.yaml").is_file()
+
+
+def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, tmp_path):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    data = tmp_path / "data"
+    nodes = [
+        NodeProcess(
+            "dart_teleop",
+            "recorder",
+            {"data_dir": str(data), "session": "s"},
+            domain=domain,
+            log_dir=tmp_path,
+        ),
+        NodeProcess(
+            "hsr_sim", "sim", {"seed": 50, "autostart": False}, domain=domain, log_dir=tmp_path
+        ),
+        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
+    ]
+    probe = SimProbe(ros_context)
+    try:
+        assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
+        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
+        probe.reset()
+        probe.feed_labels(drive, steps=10)
+        # The real free-space check, with the threshold raised above what the disk has.
+        setter = probe.node.create_client(SetParameters, "recorder/set_parameters")
+        assert setter.wait_for_service(timeout_sec=10)
+        huge = Parameter("min_free_mb", value=10**9).to_parameter_msg()
+        assert probe.call(setter, SetParameters.Request(parameters=[huge])).results[0].successful
+        assert nodes[0].wait_for_log("recording stopped: disk space low", timeout=10)
+        probe.feed_labels(drive, steps=5)  # not recorded any more; the node stays up
+        assert nodes[0].alive()
+    finally:
+        probe.destroy()
+        codes = [node.stop() for node in nodes]
+    assert codes == [0, 0, 0]
+    manifest = json.loads((data / "s" / "manifest.json").read_text())
+    assert manifest["stopped"].startswith("disk space low")
+    (entry,) = manifest["episodes"]
+    assert entry["status"] == "complete" and "recording stopped" in entry["note"]
+    images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
+    assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 10
