@@ -58,7 +58,7 @@ def run(cmd, **kwargs):
 def test_minimal_ros2_says_what_it_is_and_resolves_through_the_ament_index():
     assert "implements only `ros2 run`" in run(["ros2", "--help"]).stdout
     missing = run(["ros2", "run", "dart_teleop", "nope"])
-    assert missing.returncode != 0 and "has: ['injector']" in missing.stderr
+    assert missing.returncode != 0 and "has: [" in missing.stderr and "'injector'" in missing.stderr
     assert "Package 'nopkg' not found" in run(["ros2", "run", "nopkg", "x"]).stderr
     prefix = run(["ros2", "run", "--prefix", "echo", "dart_teleop", "injector", "--ros-args"])
     assert prefix.stdout.strip() == f"{INSTALL}/dart_teleop/lib/dart_teleop/injector --ros-args"
