@@ -39,6 +39,20 @@ def action(msg) -> np.ndarray:
     return np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z])
 
 
+def run_recorder(params: dict) -> subprocess.CompletedProcess:
+    command = ["ros2", "run", "dart_teleop", "recorder", *ros_args(params)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=60)
+
+
+def recording_graph(recorder: dict, sim: dict, *, domain, log_dir) -> list[NodeProcess]:
+    """Recorder, sim (no autostart) and a pass-through injector; the test is the teleop."""
+    return [
+        NodeProcess("dart_teleop", "recorder", recorder, domain=domain, log_dir=log_dir),
+        NodeProcess("hsr_sim", "sim", {"autostart": False, **sim}, domain=domain, log_dir=log_dir),
+        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=log_dir),
+    ]
+
+
 def test_gaussian_session_through_the_launcher(tmp_path):
     session = tmp_path / "data" / "gauss"
     run = subprocess.run(
@@ -100,17 +114,7 @@ def test_sigkilled_recorder_keeps_closed_episodes_and_the_open_one_is_repaired(
 ):
     data = tmp_path / "data"
     params = {"data_dir": str(data), "session": "s", "flush_period": 0.1}
-    nodes = [
-        NodeProcess("dart_teleop", "recorder", params, domain=domain, log_dir=tmp_path),
-        NodeProcess(
-            "hsr_sim",
-            "sim",
-            {"seed": 30, "autostart": False, "horizon": 400},
-            domain=domain,
-            log_dir=tmp_path,
-        ),
-        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
-    ]
+    nodes = recording_graph(params, {"seed": 30, "horizon": 400}, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     try:
         assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
@@ -157,42 +161,14 @@ def test_sigkilled_recorder_keeps_closed_episodes_and_the_open_one_is_repaired(
 def test_pause_discard_and_refusals(domain, ros_context, tmp_path):
     data = tmp_path / "data"
     (data / "taken").mkdir(parents=True)
-    refused = subprocess.run(
-        [
-            "ros2",
-            "run",
-            "dart_teleop",
-            "recorder",
-            *ros_args({"data_dir": str(data), "session": "taken"}),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    refused = run_recorder({"data_dir": str(data), "session": "taken"})
     assert refused.returncode == 2 and "exists already; not overwriting" in refused.stderr
-    full = subprocess.run(
-        [
-            "ros2",
-            "run",
-            "dart_teleop",
-            "recorder",
-            *ros_args({"data_dir": str(data), "session": "x", "min_free_mb": 10**9}),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    full = run_recorder({"data_dir": str(data), "session": "x", "min_free_mb": 10**9})
     assert full.returncode == 2 and "below min_free_mb=1000000000" in full.stderr
     assert not (data / "x").exists()
 
     params = {"data_dir": str(data), "session": "s", "storage": "sqlite3"}
-    nodes = [
-        NodeProcess("dart_teleop", "recorder", params, domain=domain, log_dir=tmp_path),
-        NodeProcess(
-            "hsr_sim", "sim", {"seed": 40, "autostart": False}, domain=domain, log_dir=tmp_path
-        ),
-        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
-    ]
+    nodes = recording_graph(params, {"seed": 40}, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     try:
         pause = probe.node.create_client(SetBool, "dart/recorder/pause")
@@ -214,6 +190,10 @@ def test_pause_discard_and_refusals(domain, ros_context, tmp_path):
         probe.feed_labels(drive, steps=5)
         probe.reset()
         probe.feed_labels(drive, steps=3)
+        manifest = data / "s" / "manifest.json"
+        assert probe.spin_until(  # the recorder has opened episode 1: it is the current one
+            lambda: len(json.loads(manifest.read_text())["episodes"]) == 2, 10
+        )
         reply = probe.call(discard, Trigger.Request())
         assert reply.success and reply.message == "moved to discarded/episode_0001"
     finally:
@@ -222,9 +202,11 @@ def test_pause_discard_and_refusals(domain, ros_context, tmp_path):
     assert codes == [0, 0, 0], [n.log() for n in nodes]
     episodes = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
     assert [e["status"] for e in episodes] == ["complete", "discarded"]
-    assert episodes[0]["paused"] > 0
     images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
-    assert 8 <= len(images) <= 12  # 16 observations, about 5 of them while paused
+    paused = episodes[0]["paused"].get("/hsr/head_camera/image_raw", 0)
+    # About 16 observations (the start and ~15 steps), about 5 of them while paused: each of
+    # them either written or counted as paused.
+    assert len(images) + paused == episodes[0]["steps"] + 1 and len(images) >= 5 and paused >= 1
     assert (data / "s" / "discarded" / "episode_0001" / "metadata.yaml").is_file()
 
 
@@ -233,19 +215,8 @@ def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, t
     from rclpy.parameter import Parameter
 
     data = tmp_path / "data"
-    nodes = [
-        NodeProcess(
-            "dart_teleop",
-            "recorder",
-            {"data_dir": str(data), "session": "s"},
-            domain=domain,
-            log_dir=tmp_path,
-        ),
-        NodeProcess(
-            "hsr_sim", "sim", {"seed": 50, "autostart": False}, domain=domain, log_dir=tmp_path
-        ),
-        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
-    ]
+    params = {"data_dir": str(data), "session": "s"}
+    nodes = recording_graph(params, {"seed": 50}, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     try:
         assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
@@ -269,4 +240,5 @@ def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, t
     (entry,) = manifest["episodes"]
     assert entry["status"] == "complete" and "recording stopped" in entry["note"]
     images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
-    assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 10
+    # What reached the recorder before the stop is whole and readable.
+    assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 1

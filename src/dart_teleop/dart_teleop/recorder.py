@@ -161,6 +161,7 @@ class Recorder(Node):
         self.current: OpenEpisode | None = None
         self.closing: OpenEpisode | None = None  # done, waiting close_grace for late messages
         self.last_closed: OpenEpisode | None = None
+        self.finished = set()  # numbers of the episodes whose bags are closed
         self.pending = []  # (topic, stamp, data) ahead of their episode's announcement
         self.sigma = None  # latest serialized Sigma: written at the start of every bag
         self.qos = {}  # resolved topic -> offered QoS list, looked up once
@@ -231,16 +232,22 @@ class Recorder(Node):
         v = {kv.key: kv.value for kv in msg.values}
         try:
             number, stamp = int(v["episode"]), int(v["stamp"])
+            start = int(v.get("start_stamp", stamp))
         except (KeyError, ValueError):
             self.get_logger().error(
                 f"hsr/episode without integer 'episode' and 'stamp' values: {v}",
                 throttle_duration_sec=5.0,
             )
             return
+        if number in self.finished:  # e.g. the rest of a discarded episode: not recorded
+            self._drop_unassigned(1)
+            return
         if self.current is None or number != self.current.record.episode:
             if self.current:
                 self._finish(self.current)
-            self._start(number, stamp, v)
+            # The status is latched with depth 1: under load a reader may miss some, never
+            # the latest; start_stamp still places the episode's first observation.
+            self._start(number, min(start, stamp), v)
         cur = self.current
         cur.last_stamp = max(cur.last_stamp, stamp)
         self._write(cur, EPISODE, stamp, data)
@@ -256,7 +263,7 @@ class Recorder(Node):
         record = EpisodeRecord(episode=number, dir=path.name, seed=int(values.get("seed", -1)))
         record.mode, record.sigma = self.mode, self.sigma_param
         if int(values.get("step", 0)) > 0:
-            record.note = f"recording joined at step {values['step']}"
+            record.note = f"first status seen at step {values['step']}"
         self.current = OpenEpisode(
             record,
             EpisodeBag(path, storage=self.storage, flush_period=self.flush_period),
@@ -284,7 +291,8 @@ class Recorder(Node):
 
     def _write(self, episode: OpenEpisode, topic: str, stamp: int, data: bytes) -> None:
         if self.paused:
-            episode.record.paused += 1
+            name = self.names[topic]
+            episode.record.paused[name] = episode.record.paused.get(name, 0) + 1
             return
         if topic != interface.SIGMA:
             if (topic, stamp) in episode.seen:  # the sim resent an unanswered observation
@@ -345,6 +353,7 @@ class Recorder(Node):
         record.status = status
         self.session.put(record)
         self.last_closed = episode
+        self.finished.add(record.episode)
         if self.closing is episode:
             self.closing = None
         if self.current is episode:

@@ -38,7 +38,7 @@ class EpisodeRecord:
     sigma: list | None = None  # the Sigma in force at its start, 9 values row-major
     counts: dict = field(default_factory=dict)  # topic -> messages written
     unmatched: dict = field(default_factory=dict)  # see stamp_report()
-    paused: int = 0  # messages not written while paused
+    paused: dict = field(default_factory=dict)  # topic -> messages not written while paused
     late: int = 0  # messages that came after their episode's bag closed
     duplicates: int = 0  # repeats of a (topic, stamp) already written, e.g. resent observations
     status: str = "recording"

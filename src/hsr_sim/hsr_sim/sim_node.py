@@ -118,6 +118,7 @@ class Sim(Node):
         self.running = False
         self.offset_ns = 0  # sim time at the start of the current episode
         self.stamp_ns = 0  # sim time of the latest observation
+        self.start_ns = 0  # sim time of the current episode's first observation
         self.stamp = None  # (sec, nanosec) of the observation awaiting its command
         self.ignored_commands = 0
         self.command = np.zeros(3)
@@ -233,6 +234,8 @@ class Sim(Node):
     def publish_observation(self) -> None:
         obs = self.observation
         self.stamp_ns = self.offset_ns + round(obs.time * 1e9)
+        if obs.step == 0:
+            self.start_ns = self.stamp_ns
         stamp = _stamp(self.stamp_ns)
         self.stamp = (stamp.sec, stamp.nanosec)
         clock = ClockMsg()
@@ -284,6 +287,7 @@ class Sim(Node):
             "path_clear": info["path_clear"],
             "goal_pixels": info["goal_pixels"],
             "stamp": self.stamp_ns,  # sim time of the observation, ns: routes stamped data
+            "start_stamp": self.start_ns,  # stamp of the episode's first observation
         }
         return DiagnosticStatus(
             level=DiagnosticStatus.OK,
