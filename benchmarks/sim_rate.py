@@ -2,9 +2,9 @@
 
 Core: HsrClutterEnv.step (physics, RGB render, success scoring) in a plain loop, no ROS.
 Node: `ros2 run hsr_sim sim` in lockstep as a separate process, answered by an instant
-responder in this process that subscribes to the head image and replies with a command
+responder in this process that subscribes to the head image (raw) and replies with a command
 stamped like it, over real DDS. Both use the same image size and a zero command (the episode
-never ends), measured in the same run. Target: node/core >= 0.7.
+never ends), measured in alternating windows of the same run. Target: node/core >= 0.7.
 
     source launch_scripts/env.sh && python benchmarks/sim_rate.py [--seconds 10]
 """
@@ -26,26 +26,25 @@ sys.path.insert(0, str(ROOT / "launch_scripts"))
 
 from dart_launch import NodeProcess, free_domain  # noqa: E402
 
+from dart_teleop.recorder import header_stamp  # noqa: E402
 from hsr_sim.env import HsrClutterEnv  # noqa: E402
 
 TARGET = 0.7
 HORIZON = 100_000  # the largest the sim accepts: the zero-command episode never ends
 
 
-def core_rate(seconds: float, width: int, height: int) -> float:
-    with HsrClutterEnv(image_width=width, image_height=height, horizon=HORIZON) as env:
+def measure(seconds: float, windows: int, width: int, height: int) -> tuple[list, list]:
+    """Steps/s of the core loop and of the node, in alternating windows of `seconds`.
+
+    Alternating (core, node, core, node, ...) exposes both to the same machine load; the
+    sim process idles in lockstep while the responder holds its answer.
+    """
+    core_rates, node_rates = [], []
+    with (
+        free_domain() as domain,
+        HsrClutterEnv(image_width=width, image_height=height, horizon=HORIZON) as env,
+    ):
         env.reset(0)
-        for _ in range(10):
-            env.step(np.zeros(3))
-        steps, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
-            env.step(np.zeros(3))
-            steps += 1
-        return steps / (time.perf_counter() - start)
-
-
-def node_rate(seconds: float, width: int, height: int) -> float:
-    with free_domain() as domain:
         params = {"image_width": width, "image_height": height, "horizon": HORIZON, "seed": 0}
         with NodeProcess("hsr_sim", "sim", params, domain=domain) as sim:
             context = rclpy.Context()
@@ -56,38 +55,60 @@ def node_rate(seconds: float, width: int, height: int) -> float:
                 executor.add_node(node)
                 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
                 pub = node.create_publisher(TwistStamped, "hsr/cmd_vel", qos)
-                received = []
+                state = {"answering": True, "answered": 0, "latest": None}
 
-                def answer(image: Image) -> None:
+                def reply(stamp_ns: int) -> None:
                     command = TwistStamped()
-                    command.header.stamp = image.header.stamp
+                    stamp = command.header.stamp
+                    stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
                     pub.publish(command)
-                    received.append(time.perf_counter())
+                    state["answered"] += 1
 
-                node.create_subscription(Image, "hsr/head_camera/image_raw", answer, qos)
+                def answer(image: bytes) -> None:
+                    # Instant: the stamp straight from the serialized header, no deserializing.
+                    state["latest"] = header_stamp(image)
+                    if state["answering"]:
+                        reply(state["latest"])
+
+                node.create_subscription(Image, "hsr/head_camera/image_raw", answer, qos, raw=True)
                 deadline = time.monotonic() + 60
-                while len(received) < 20:  # connected and warm (the sim resends unanswered)
+                while state["answered"] < 20:  # connected and warm (the sim resends unanswered)
                     if time.monotonic() > deadline or not sim.alive():
                         raise RuntimeError(f"the sim did not answer: {sim.log()}")
                     executor.spin_once(timeout_sec=0.1)
-                start, first = time.perf_counter(), len(received)
-                while time.perf_counter() - start < seconds:
-                    executor.spin_once(timeout_sec=0.1)
-                return (len(received) - first) / (time.perf_counter() - start)
+                for _ in range(windows):
+                    state["answering"] = False
+                    executor.spin_once(timeout_sec=0.05)  # the last answer's image, if in flight
+                    steps, start = 0, time.perf_counter()
+                    while time.perf_counter() - start < seconds:
+                        env.step(np.zeros(3))
+                        steps += 1
+                    core_rates.append(steps / (time.perf_counter() - start))
+                    state["answering"] = True
+                    reply(state["latest"])
+                    first, start = state["answered"], time.perf_counter()
+                    while time.perf_counter() - start < seconds:
+                        executor.spin_once(timeout_sec=0.1)
+                    node_rates.append((state["answered"] - first) / (time.perf_counter() - start))
             finally:
                 context.try_shutdown()
+    return core_rates, node_rates
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--seconds", type=float, default=1.0, help="length of each window")
+    parser.add_argument("--windows", type=int, default=8, help="windows of each kind")
     parser.add_argument("--width", type=int, default=128)
     parser.add_argument("--height", type=int, default=128)
     args = parser.parse_args(argv)
-    core = core_rate(args.seconds, args.width, args.height)
-    node = node_rate(args.seconds, args.width, args.height)
+    core_rates, node_rates = measure(args.seconds, args.windows, args.width, args.height)
+    core, node = float(np.median(core_rates)), float(np.median(node_rates))
     ratio = node / core
-    print(f"image {args.width}x{args.height}, {args.seconds:g} s each")
+    print(
+        f"image {args.width}x{args.height}, {args.windows} alternating windows of "
+        f"{args.seconds:g} s each; medians"
+    )
     print(f"core loop (step + render, no ROS): {core:8.1f} steps/s")
     print(f"sim node, lockstep over DDS:       {node:8.1f} steps/s")
     verdict = "met" if ratio >= TARGET else "NOT met"

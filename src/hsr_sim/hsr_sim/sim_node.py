@@ -232,15 +232,26 @@ class Sim(Node):
 
     # --- publishing -----------------------------------------------------------------------
     def publish_observation(self) -> None:
+        """Publish the current observation, all stamped with its sim time.
+
+        The image goes first, then the state the expert uses: whoever answers can start
+        while the rest is published (lockstep waits for that answer).
+        """
         obs = self.observation
         self.stamp_ns = self.offset_ns + round(obs.time * 1e9)
         if obs.step == 0:
             self.start_ns = self.stamp_ns
         stamp = _stamp(self.stamp_ns)
         self.stamp = (stamp.sec, stamp.nanosec)
-        clock = ClockMsg()
-        clock.clock = stamp
-        self.clock_pub.publish(clock)
+
+        image = Image()
+        image.header.stamp = stamp
+        image.header.frame_id = "head_camera"
+        image.height, image.width = obs.image.shape[:2]
+        image.encoding = "rgb8"
+        image.step = 3 * image.width
+        image.data = obs.image.tobytes()  # ~60x faster than assigning the array
+        self.image_pub.publish(image)
 
         joints = JointState()
         joints.header.stamp = stamp
@@ -262,15 +273,9 @@ class Sim(Node):
 
         self._camera_info.header.stamp = stamp
         self.info_pub.publish(self._camera_info)
-        image = Image()
-        image.header.stamp = stamp
-        image.header.frame_id = "head_camera"
-        image.height, image.width = obs.image.shape[:2]
-        image.encoding = "rgb8"
-        image.step = 3 * image.width
-        image.data = obs.image.tobytes()  # ~60x faster than assigning the array
-        self.image_pub.publish(image)
-
+        clock = ClockMsg()
+        clock.clock = stamp
+        self.clock_pub.publish(clock)
         self.episode_pub.publish(self._episode_status())
         self.last_publish = time.monotonic()
 
