@@ -1,0 +1,248 @@
+"""The policy CNN and its fitting, on tiny synthetic data whose images encode the action."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from dart_trainer import training
+from dart_trainer.dart_math import estimate_sigma
+from dart_trainer.policy_net import PolicyConfig, PolicyNet, channel_stats, preprocess
+from dart_trainer.training import TrainConfig, fit, predict, preload, split_episodes
+
+SIZE, BLOB = 32, 6
+SMALL = PolicyConfig(image_size=(SIZE, SIZE), input_size=(16, 16), channels=(8, 16), hidden=32)
+QUICK = TrainConfig(epochs=60, batch_size=32, learning_rate=1e-2, patience=10, progress=False)
+
+
+def blob_data(episodes=16, frames=20, seed=0, lengths=None):
+    """A bright square wandering per episode: its column gives vx, its row vy, its green wz."""
+    rng = np.random.default_rng(seed)
+    lengths = [frames] * episodes if lengths is None else lengths
+    span = SIZE - BLOB
+    images, labels, ids = [], [], []
+    for episode, length in enumerate(lengths):
+        r, c, g = rng.uniform(0, span), rng.uniform(0, span), rng.uniform()
+        for _ in range(length):
+            r = np.clip(r + rng.normal(0, 2), 0, span)
+            c = np.clip(c + rng.normal(0, 2), 0, span)
+            g = np.clip(g + rng.normal(0, 0.1), 0, 1)
+            ri, ci = round(r), round(c)
+            image = np.full((SIZE, SIZE, 3), 20, np.uint8)
+            image[ri : ri + BLOB, ci : ci + BLOB] = (230, round(255 * g), 40)
+            images.append(image)
+            labels.append(
+                [0.18 * (2 * ci / span - 1), 0.18 * (2 * ri / span - 1), 0.15 * (2 * g - 1)]
+            )
+            ids.append(episode)
+    return np.stack(images), np.array(labels), np.array(ids)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return blob_data()
+
+
+@pytest.fixture(scope="module")
+def fitted(data):
+    images, labels, ids = data
+    return fit(images, labels, ids, QUICK, policy_config=SMALL)
+
+
+def test_fit_learns_the_blob_mapping_on_held_out_episodes(data, fitted):
+    images, labels, ids = data
+    model, report = fitted
+    val = np.isin(ids, report.val_episodes)
+    mse = np.mean((predict(model, images[val]) - labels[val]) ** 2)
+    assert mse < 0.1 * labels[val].var(axis=0).mean()
+    # The report's best validation loss is that of the weights returned.
+    assert report.best_val_loss == pytest.approx(mse, rel=1e-4)
+    assert report.train_loss[-1] < report.train_loss[0]
+    assert report.n_train_samples + report.n_val_samples == len(images)
+    assert report.samples_per_s > 0 and report.wall_s >= report.preload_s > 0
+
+
+def test_equal_seeds_give_identical_weights_and_predictions(data):
+    images, labels, ids = data
+    config = TrainConfig(epochs=3, batch_size=32, progress=False, seed=7)
+    torch.manual_seed(123)
+    caller_state = torch.get_rng_state()
+    a, report_a = fit(images, labels, ids, config, policy_config=SMALL)
+    assert torch.equal(torch.get_rng_state(), caller_state)  # the caller's RNG left alone
+    b, report_b = fit(images, labels, ids, config, policy_config=SMALL)
+    c, _ = fit(images, labels, ids, replace(config, seed=8), policy_config=SMALL)
+    for key, value in a.state_dict().items():
+        assert torch.equal(value, b.state_dict()[key]), key
+    assert not all(torch.equal(v, c.state_dict()[k]) for k, v in a.state_dict().items())
+    np.testing.assert_array_equal(predict(a, images), predict(b, images))
+    assert report_a.train_loss == report_b.train_loss
+    assert report_a.val_loss == report_b.val_loss
+
+
+def test_early_stopping_restores_the_best_epoch():
+    images, labels, ids = blob_data(seed=2)
+    # Noisy labels and a large step: the validation loss wanders up after its best epoch.
+    labels = np.clip(labels + np.random.default_rng(2).normal(0, 0.05, labels.shape), -0.2, 0.2)
+    config = TrainConfig(epochs=200, batch_size=16, learning_rate=1e-2, patience=3, progress=False)
+    model, report = fit(images, labels, ids, config, policy_config=SMALL)
+    assert report.stopped_early
+    assert report.best_epoch == int(np.argmin(report.val_loss)) > 0
+    assert report.epochs_run == report.best_epoch + config.patience + 1 < config.epochs
+    val = np.isin(ids, report.val_episodes)
+    mse = np.mean((predict(model, images[val]) - labels[val]) ** 2)
+    assert mse == pytest.approx(report.val_loss[report.best_epoch], rel=1e-4)
+    assert mse < min(report.val_loss[report.best_epoch + 1 :])
+
+
+def test_without_validation_every_epoch_runs_and_the_last_is_kept(data, capsys):
+    images, labels, ids = data
+    config = TrainConfig(epochs=2, val_fraction=0, progress=True)
+    _, report = fit(images, labels, ids, config, policy_config=SMALL)
+    assert "fit: 100%" in capsys.readouterr().err  # the epoch bar
+    assert report.epochs_run == 2 and report.best_epoch == 1 and not report.stopped_early
+    assert report.val_loss == [] and report.best_val_loss is None and report.val_episodes == []
+
+
+def test_the_split_holds_out_whole_episodes():
+    ids = np.repeat([f"s1/episode_{k:04d}" for k in range(12)], 5)
+    for seed in range(20):
+        train, val = split_episodes(ids, 0.25, seed)
+        assert not set(train) & set(val)
+        assert sorted(train + val) == sorted(set(ids.tolist()))
+        assert len(val) == 3
+    assert split_episodes(ids, 0.25, 0) == split_episodes(ids, 0.25, 0)
+    assert len(split_episodes(ids[:10], 0.01, 0)[1]) == 1  # at least one held out
+    with pytest.raises(ValueError, match="at least 2 episodes"):
+        split_episodes(ids[:5], 0.2, 0)
+
+
+def test_fit_trains_on_no_frame_of_a_held_out_episode(data):
+    images, labels, _ = data
+    ids = np.repeat(np.array([f"ep{k}" for k in range(8)]), len(images) // 8)
+    _, report = fit(images, labels, ids, TrainConfig(epochs=1, progress=False), policy_config=SMALL)
+    assert not set(report.train_episodes) & set(report.val_episodes)
+    assert len(report.val_episodes) == 2  # round(0.2 * 8)
+    assert report.n_val_samples == np.isin(ids, report.val_episodes).sum() == 2 * len(images) // 8
+    assert all(isinstance(e, str) for e in report.train_episodes + report.val_episodes)
+
+
+def test_predictions_respect_the_action_limits(data):
+    images = data[0]
+    config = replace(SMALL, action_limits=(0.2, 0.1, 0.3))
+    torch.manual_seed(0)
+    model = PolicyNet(config)
+    with torch.no_grad():  # huge weights: the outputs saturate
+        for p in model.parameters():
+            p.mul_(50)
+    actions = predict(model, images, batch_size=7)
+    limits = np.array(config.action_limits)
+    assert actions.shape == (len(images), 3) and actions.dtype == np.float64
+    assert np.all(np.abs(actions) <= limits)
+    np.testing.assert_allclose(np.abs(actions).max(axis=0), limits, rtol=1e-3)
+
+
+def test_sigma_of_held_out_episodes_is_the_per_trajectory_mean(data):
+    lengths = [5, 9, 14, 20, 7, 11, 16, 8, 12, 10]
+    images, labels, ids = blob_data(lengths=lengths, seed=3)
+    model, report = fit(images, labels, ids, TrainConfig(epochs=3, progress=False), SMALL)
+    held_out = [(predict(model, images[ids == k]), labels[ids == k]) for k in report.val_episodes]
+    by_hand = np.mean([(p - y).T @ (p - y) / len(y) for p, y in held_out], axis=0)
+    assert len(held_out) == 2 and len({len(y) for _, y in held_out}) == 2  # unequal T
+    np.testing.assert_allclose(estimate_sigma(held_out), by_hand, rtol=1e-12, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(by_hand) > 0)
+
+
+@pytest.mark.parametrize("input_size", [(16, 16), (8, 16), (32, 32), (32, 8)])
+def test_preprocess_is_an_area_downsample_then_per_channel_normalisation(input_size):
+    images = np.random.default_rng(0).integers(0, 256, size=(3, 32, 32, 3), dtype=np.uint8)
+    config = replace(SMALL, input_size=input_size, mean=(0.1, 0.5, 0.9), std=(0.2, 0.3, 0.4))
+    got = preprocess(images, config).numpy()
+    (h, w), (fh, fw) = input_size, (32 // input_size[0], 32 // input_size[1])
+    blocks = images.reshape(3, h, fh, w, fw, 3).astype(float).mean(axis=(2, 4)) / 255
+    by_hand = ((blocks - config.mean) / np.array(config.std)).transpose(0, 3, 1, 2)
+    assert got.shape == (3, 3, h, w) and got.dtype == np.float32
+    np.testing.assert_allclose(got, by_hand, rtol=1e-5, atol=1e-5)
+
+
+def test_preprocess_resizes_by_area_to_any_size_and_checks_its_input():
+    images = np.random.default_rng(0).integers(0, 256, size=(3, 32, 32, 3), dtype=np.uint8)
+    odd = replace(SMALL, input_size=(12, 20))
+    assert preprocess(images, odd).shape == (3, 3, 12, 20)
+    same = preprocess(np.full((1, 32, 32, 3), 128, np.uint8), odd)
+    np.testing.assert_allclose(same, (128 / 255 - 0.5) / 0.25, rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match=r"images are 32x32 .* expects 64x64"):
+        preprocess(images, PolicyConfig(image_size=(64, 64)))
+    with pytest.raises(ValueError, match="uint8 RGB"):
+        preprocess(images.astype(np.float32), odd)
+
+
+def test_preload_in_chunks_equals_one_preprocess(monkeypatch):
+    images = np.random.default_rng(0).integers(0, 256, size=(50, 32, 32, 3), dtype=np.uint8)
+    monkeypatch.setattr(training, "PRELOAD_BYTES", 7 * 32 * 32 * 3 * 4)  # 7 images
+    index = np.r_[np.arange(3, 20), [40, 2, 33], np.arange(21, 30)]
+    np.testing.assert_array_equal(
+        preload(images, SMALL, "cpu", index).numpy(), preprocess(images[index], SMALL).numpy()
+    )
+
+
+def test_default_policy_config_comes_from_the_data(data):
+    images, labels, ids = data
+    model, report = fit(images, labels, ids, TrainConfig(epochs=1, progress=False))
+    train = np.isin(ids, report.train_episodes)
+    assert model.config.image_size == (SIZE, SIZE) and model.config.input_size == (32, 32)
+    np.testing.assert_allclose(model.config.mean, channel_stats(images[train])[0])
+    pixels = images[train].reshape(-1, 3) / 255
+    np.testing.assert_allclose(channel_stats(images[train]), (pixels.mean(0), pixels.std(0)))
+
+
+def test_init_warm_starts_without_changing_the_given_model(data, fitted):
+    images, labels, ids = data
+    init = fitted[0]
+    before = {k: v.clone() for k, v in init.state_dict().items()}
+    config = TrainConfig(epochs=1, learning_rate=1e-4, progress=False)
+    model, report = fit(images, labels, ids, config, init=init)
+    assert model is not init and model.config == init.config
+    assert all(torch.equal(v, init.state_dict()[k]) for k, v in before.items())
+    assert report.train_loss[0] < 0.2 * fitted[1].train_loss[0]  # starts where init was
+    with pytest.raises(ValueError, match=r"policy_config differs from init\.config"):
+        fit(images, labels, ids, config, policy_config=PolicyConfig(), init=init)
+
+
+def test_bad_inputs_are_refused_with_the_field_named(data):
+    images, labels, ids = data
+    with pytest.raises(ValueError, match="outside the action limits"):
+        fit(images, labels * 2, ids, QUICK, policy_config=SMALL)
+    with pytest.raises(ValueError, match=r"labels \(N, 3\) and episode_ids \(N,\)"):
+        fit(images, labels[:-1], ids, QUICK, policy_config=SMALL)
+    with pytest.raises(ValueError, match="uint8 array"):
+        fit(images.astype(float), labels, ids, QUICK, policy_config=SMALL)
+    for field, value in [
+        ("batch_size", 0),
+        ("epochs", 1.5),
+        ("learning_rate", 0),
+        ("val_fraction", 1.0),
+        ("patience", 0),
+        ("device", "warp_drive"),
+    ]:
+        with pytest.raises(ValueError, match=field):
+            TrainConfig(**{field: value})
+    with pytest.raises(ValueError, match=r"unknown TrainConfig keys \['lr'\]"):
+        TrainConfig.from_dict({"lr": 1e-3})
+    assert TrainConfig.from_dict({"epochs": 3}).epochs == 3
+    for field, value in [
+        ("image_size", (128,)),
+        ("input_size", (0, 64)),
+        ("channels", ()),
+        ("hidden", -1),
+        ("action_limits", (0.2, 0.2, 0.0)),
+        ("mean", (0.5, 0.5)),
+        ("std", (0.2, float("nan"), 0.2)),
+    ]:
+        with pytest.raises(ValueError, match=field):
+            PolicyConfig(**{field: value})
+    with pytest.raises(ValueError, match="must not exceed image_size"):
+        PolicyConfig(image_size=(32, 32), input_size=(64, 64))
+    with pytest.raises(ValueError, match=r"unknown PolicyConfig keys \['colour'\]"):
+        PolicyConfig.from_dict({"colour": 1})
+    assert PolicyConfig.from_dict(SMALL.to_dict()) == SMALL
