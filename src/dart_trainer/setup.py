@@ -19,6 +19,8 @@ setup(
     entry_points={
         "console_scripts": [
             "replay = dart_trainer.replay:main",
+            "train = dart_trainer.offline:main",
+            "policy = dart_trainer.policy:main",
         ],
     },
 )

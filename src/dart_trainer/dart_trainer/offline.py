@@ -1,0 +1,163 @@
+"""One DART round from recorded sessions: fit the policy, estimate and scale Sigma.
+
+Paper, Sec. 4.1 and 5.2: the policy is fit on the clean labels of all but a held-out ~20% of
+the episodes (by episode); Sigma_hat comes from the policy's errors on the held-out ones,
+1/T per trajectory, mean over trajectories; then it is scaled to the anticipated error alpha,
+either absolute (`Sigma_alpha = alpha / (T tr Sigma_hat) Sigma_hat`) or relative, the paper's
+"alpha = 3": a multiple of `T tr Sigma_hat_1`, the first round's estimate.
+
+    ros2 run dart_trainer train --sessions data/demo --out runs/round1 --alpha 3
+"""
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dart_trainer.checkpoint import save_checkpoint
+from dart_trainer.dart_math import estimate_sigma, relative_alpha, scale_sigma
+from dart_trainer.dataset import DatasetError, load_session
+from dart_trainer.training import TrainConfig, fit, predict, split_episodes
+
+__all__ = ["RoundResult", "train_round"]
+
+
+@dataclass(frozen=True)
+class RoundResult:
+    checkpoint: str
+    trained_on: list  # "session/episode_NNNN" of the episodes the policy was fit on
+    heldout: list  # the episodes Sigma was estimated on
+    sigma_hat: list  # 3x3, the estimate
+    sigma: list  # 3x3, scaled to alpha: the noise for the next demonstrations
+    alpha: float  # absolute alpha used
+    horizon: float  # T: mean length of the held-out episodes
+    heldout_mse: float  # mean squared error of the policy on the held-out labels
+    train_loss: float
+    val_loss: float | None
+    train_wall_s: float
+
+
+def _names(report, indices) -> list[str]:
+    return [f"{Path(report.episodes[i].session).name}/{report.episodes[i].dir}" for i in indices]
+
+
+def train_round(
+    sessions,
+    out: Path,
+    *,
+    alpha: float = 3.0,
+    relative: bool = True,
+    sigma_reference=None,
+    heldout_fraction: float = 0.2,
+    train_config: TrainConfig | None = None,
+    label_offset: int = 0,
+    sigma_history=(),
+) -> RoundResult:
+    """Fit on the non-held-out episodes of `sessions`, estimate and scale Sigma on the rest.
+
+    With `relative`, alpha is a multiple of T tr(sigma_reference), the first round's
+    Sigma_hat; without a reference this round's estimate is the first. `heldout_fraction` 0
+    fits on everything and estimates nothing (the final policy of the protocol).
+    """
+    config = train_config or TrainConfig(progress=False)
+    data = load_session(sessions, label_offset=label_offset)
+    ids = np.unique(data.episode)
+    if heldout_fraction > 0:
+        fit_ids, heldout_ids = split_episodes(ids, heldout_fraction, config.seed + 1)
+        if not heldout_ids or not fit_ids:
+            raise ValueError(
+                f"heldout_fraction={heldout_fraction} of {len(ids)} episodes leaves no "
+                "episode to fit on or none to estimate Sigma on"
+            )
+    else:
+        fit_ids, heldout_ids = list(ids), []
+    mask = np.isin(data.episode, fit_ids)
+    model, report = fit(data.images[mask], data.labels[mask], data.episode[mask], config)
+
+    sigma_hat = sigma = None
+    horizon = heldout_mse = 0.0
+    used_alpha = alpha
+    if heldout_ids:
+        pairs, errors = [], []
+        for k in heldout_ids:
+            rows = data.episode == k
+            predicted = predict(model, data.images[rows])
+            pairs.append((predicted, data.labels[rows]))
+            errors.append(predicted - data.labels[rows])
+        sigma_hat = estimate_sigma(pairs)
+        horizon = float(np.mean([len(p) for p, _ in pairs]))
+        heldout_mse = float(np.mean(np.concatenate(errors) ** 2))
+        if relative:
+            reference = sigma_hat if sigma_reference is None else np.asarray(sigma_reference)
+            used_alpha = relative_alpha(alpha, reference, horizon)
+        sigma = scale_sigma(sigma_hat, used_alpha, horizon)
+    history = [*sigma_history, *([sigma] if sigma is not None else [])]
+    path = save_checkpoint(
+        out, model, episodes=_names(data.report, fit_ids), sigma_history=history, report=report
+    )
+    result = RoundResult(
+        checkpoint=str(path),
+        trained_on=_names(data.report, fit_ids),
+        heldout=_names(data.report, heldout_ids),
+        sigma_hat=None if sigma_hat is None else sigma_hat.tolist(),
+        sigma=None if sigma is None else sigma.tolist(),
+        alpha=float(used_alpha),
+        horizon=horizon,
+        heldout_mse=heldout_mse,
+        train_loss=float(report.train_loss[report.best_epoch]),
+        val_loss=report.best_val_loss,
+        train_wall_s=report.wall_s,
+    )
+    (Path(path) / "round.json").write_text(json.dumps(asdict(result), indent=2))
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="train", description="Fit the policy on recorded sessions and estimate Sigma."
+    )
+    parser.add_argument("--sessions", nargs="+", type=Path, required=True)
+    parser.add_argument("--out", type=Path, required=True, help="checkpoint directory to write")
+    parser.add_argument("--alpha", type=float, default=3.0)
+    parser.add_argument(
+        "--absolute", action="store_true", help="alpha is absolute (default: relative)"
+    )
+    parser.add_argument(
+        "--sigma-reference", type=float, nargs=9, help="Sigma_hat_1 for a relative alpha"
+    )
+    parser.add_argument("--heldout-fraction", type=float, default=0.2)
+    parser.add_argument("--label-offset", type=int, default=0)
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu")
+    args = parser.parse_args(argv)
+    config = TrainConfig(epochs=args.epochs, seed=args.seed, device=args.device)
+    reference = None if args.sigma_reference is None else np.reshape(args.sigma_reference, (3, 3))
+    try:
+        result = train_round(
+            args.sessions,
+            args.out,
+            alpha=args.alpha,
+            relative=not args.absolute,
+            sigma_reference=reference,
+            heldout_fraction=args.heldout_fraction,
+            train_config=config,
+            label_offset=args.label_offset,
+        )
+    except (DatasetError, ValueError, FileExistsError) as err:
+        print(f"train: {err}", file=sys.stderr)
+        return 2
+    print(f"checkpoint: {result.checkpoint}")
+    print(f"fit on {len(result.trained_on)} episodes; Sigma estimated on {result.heldout}")
+    if result.sigma is not None:
+        print(f"held-out MSE {result.heldout_mse:.3g}, T = {result.horizon:.1f}")
+        print(f"Sigma_hat = {np.round(result.sigma_hat, 7).tolist()}")
+        print(f"Sigma (alpha = {result.alpha:.4g}) = {np.round(result.sigma, 7).tolist()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""Offline training from a session recorded through the real graph, then read by the trainer."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dart_trainer.checkpoint import load_checkpoint
+from dart_trainer.dart_math import estimate_sigma
+from dart_trainer.dataset import load_session
+from dart_trainer.training import predict
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    data = tmp_path_factory.mktemp("data")
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "launch_scripts" / "collect.py"),
+            "--episodes",
+            "4",
+            "--mode",
+            "none",
+            "--seed",
+            "60",
+            "--data-dir",
+            str(data),
+            "--session",
+            "bc",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    return data / "bc"
+
+
+def test_train_cli_fits_estimates_and_scales_sigma(session, tmp_path):
+    out = tmp_path / "round1"
+    run = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "dart_trainer",
+            "train",
+            "--sessions",
+            str(session),
+            "--out",
+            str(out),
+            "--alpha",
+            "3",
+            "--heldout-fraction",
+            "0.25",
+            "--epochs",
+            "3",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    result = json.loads((out / "round.json").read_text())
+    assert len(result["heldout"]) == 1 and len(result["trained_on"]) == 3
+    assert not set(result["heldout"]) & set(result["trained_on"])
+
+    # Sigma_hat is the closed form on the held-out episode's predictions; the relative
+    # alpha = 3 (first round: its own reference) makes Sigma exactly 3 Sigma_hat.
+    checkpoint = load_checkpoint(out, expect_image_size=(128, 128))
+    data = load_session(session)
+    names = [f"{session.name}/{e.dir}" for e in data.report.episodes]
+    rows = data.episode == names.index(result["heldout"][0])
+    error = predict(checkpoint.model, data.images[rows]) - data.labels[rows]
+    np.testing.assert_allclose(result["sigma_hat"], error.T @ error / len(error), rtol=1e-6)
+    np.testing.assert_allclose(
+        estimate_sigma([(error + data.labels[rows], data.labels[rows])]),
+        result["sigma_hat"],
+        rtol=1e-6,
+    )
+    np.testing.assert_allclose(result["sigma"], 3 * np.asarray(result["sigma_hat"]), rtol=1e-9)
+    assert result["horizon"] == rows.sum()
+    np.testing.assert_allclose(checkpoint.sigma_history[-1], result["sigma"])
+    assert checkpoint.episodes == result["trained_on"]
+
+
+def test_train_cli_refuses_bad_input_with_the_reason(session, tmp_path):
+    missing = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "dart_trainer",
+            "train",
+            "--sessions",
+            str(tmp_path / "nope"),
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert missing.returncode == 2 and "nope" in missing.stderr
+    too_few = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "dart_trainer",
+            "train",
+            "--sessions",
+            str(session),
+            "--out",
+            str(tmp_path / "y"),
+            "--heldout-fraction",
+            "1.0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert too_few.returncode == 2, too_few.stderr
+    assert not (tmp_path / "y").exists()
+
+
+def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain, ros_context):
+    from dart_launch import NodeProcess
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from sim_probe import SimProbe
+
+    out = tmp_path / "policy"
+    subprocess.run(
+        [
+            "ros2",
+            "run",
+            "dart_trainer",
+            "train",
+            "--sessions",
+            str(session),
+            "--out",
+            str(out),
+            "--heldout-fraction",
+            "0",
+            "--epochs",
+            "2",
+        ],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    params = {"checkpoint": str(out), "output": "hsr/cmd_vel"}
+    nodes = [
+        NodeProcess(
+            "hsr_sim",
+            "sim",
+            {"seed": 70, "horizon": 25, "autostart": False},
+            domain=domain,
+            log_dir=tmp_path,
+        ),
+        NodeProcess("dart_trainer", "policy", params, domain=domain, log_dir=tmp_path),
+    ]
+    probe = SimProbe(ros_context)
+    try:
+        assert probe.spin_until(
+            lambda: probe.node.count_subscribers("hsr/head_camera/image_raw") >= 2, 60
+        )
+        probe.reset()
+        status = probe.wait_episode_done(0, timeout=120)  # the policy alone drives lockstep
+        assert status["step"] == "25" or status["success"] == "true"
+        answered = [s for s in probe.images if s in probe.commands]
+        assert len(answered) >= int(status["step"])  # every step answered, stamped like its image
+        setter = probe.node.create_client(SetParameters, "policy/set_parameters")
+        assert setter.wait_for_service(timeout_sec=10)
+        bad = Parameter("checkpoint", value=str(tmp_path / "missing")).to_parameter_msg()
+        result = probe.call(setter, SetParameters.Request(parameters=[bad])).results[0]
+        assert not result.successful and "missing" in result.reason
+        assert nodes[1].alive()
+    finally:
+        probe.destroy()
+        codes = [n.stop() for n in nodes]
+    assert codes == [0, 0], [n.log() for n in nodes]
+    refused = subprocess.run(
+        [
+            "ros2",
+            "run",
+            "dart_trainer",
+            "policy",
+            "--ros-args",
+            "-p",
+            f"checkpoint:={tmp_path / 'missing'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert refused.returncode == 2 and "checkpoint:" in refused.stderr
