@@ -95,6 +95,12 @@ class InjectorProbe:
     def publish_sigma(self, sigma=None, msg=None) -> None:
         self.sigma_pub.publish(msg if msg is not None else sigma_to_msg(sigma))
 
+    def spin_call(self, client, request, timeout: float = 30.0):
+        future = client.call_async(request)
+        if not self.spin_until(future.done, timeout):
+            raise TimeoutError(f"no answer from {client.srv_name}")
+        return future.result()
+
     def get_parameter(self, name: str):
         future = self.params.call_async(GetParameters.Request(names=[name]))
         if not self.spin_until(future.done, 10.0):

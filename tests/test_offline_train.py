@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from stats import assert_covariance
 
 from dart_trainer.checkpoint import load_checkpoint
 from dart_trainer.dart_math import estimate_sigma
@@ -199,3 +200,59 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
         timeout=60,
     )
     assert refused.returncode == 2 and "checkpoint:" in refused.stderr
+
+
+def test_trainer_node_publishes_a_sigma_the_injector_applies(
+    session, tmp_path, domain, ros_context
+):
+    from dart_launch import NodeProcess
+    from injector_probe import InjectorProbe
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from dart_teleop.interface import SIGMA_QOS
+
+    trainer_params = {
+        "sessions": [str(session)],
+        "out_dir": str(tmp_path / "runs"),
+        "heldout_fraction": 0.25,
+        "epochs": 2,
+        "alpha": 3.0,
+    }
+    nodes = [
+        # Limits far above the noise: nothing is clipped, the noise is exactly the Sigma.
+        NodeProcess(
+            "dart_teleop",
+            "injector",
+            {"mode": "gaussian", "max_linear": 2.0, "max_angular": 3.0},
+            domain=domain,
+            log_dir=tmp_path,
+        ),
+        NodeProcess("dart_trainer", "trainer", trainer_params, domain=domain, log_dir=tmp_path),
+    ]
+    probe = InjectorProbe(ros_context)
+    checkpoints = []
+    probe.node.create_subscription(
+        String,
+        "dart/trainer/checkpoint",
+        lambda m: checkpoints.append(m.data),
+        SIGMA_QOS,
+    )
+    try:
+        probe.wait_for_injector()
+        train = probe.node.create_client(Trigger, "dart/trainer/train")
+        assert train.wait_for_service(timeout_sec=30)
+        reply = probe.spin_call(train, Trigger.Request())
+        assert reply.success and "round 1 started" in reply.message
+        busy = probe.spin_call(train, Trigger.Request())  # answers while it trains
+        assert not busy.success and "still training" in busy.message
+        assert probe.spin_until(lambda: checkpoints, 240), nodes[1].log()
+        result = json.loads((Path(checkpoints[-1]) / "round.json").read_text())
+        assert probe.wait_for_sigma(np.asarray(result["sigma"]), timeout=20)
+        labels = np.random.default_rng(0).uniform(-0.02, 0.02, size=(2000, 3))
+        executed = probe.execute(labels)
+        assert_covariance(executed - labels, np.asarray(result["sigma"]))
+    finally:
+        probe.destroy()
+        codes = [n.stop() for n in nodes]
+    assert codes == [0, 0], [n.log() for n in nodes]

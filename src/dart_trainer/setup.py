@@ -21,6 +21,7 @@ setup(
             "replay = dart_trainer.replay:main",
             "train = dart_trainer.offline:main",
             "policy = dart_trainer.policy:main",
+            "trainer = dart_trainer.trainer:main",
         ],
     },
 )
