@@ -2,12 +2,15 @@
 SHELL := /bin/bash
 ENV := source launch_scripts/env.sh &&
 
-.PHONY: setup run test lint relock
+.PHONY: setup run demo test lint relock
 
 setup:
 	@launch_scripts/setup.sh
 
 run: setup
+	@$(ENV) python launch_scripts/experiment.py --profile quick
+
+demo: setup
 	@$(ENV) python launch_scripts/injector_demo.py
 
 lint: setup

@@ -93,7 +93,7 @@ class Driver:
                 raise TimeoutError(f"timed out after {timeout:.0f}s waiting for {what}")
             self.executor.spin_once(timeout_sec=0.05)
 
-    def wait_ready(self) -> None:
+    def wait_ready(self, image_subscribers: int = 1) -> None:
         def ready():
             # The recorder (and this driver) listen to hsr/episode; the teleop to the sim.
             return (
@@ -101,6 +101,7 @@ class Driver:
                 and self.node.count_subscribers("hsr/episode") >= 2
                 and self.node.count_subscribers("hsr/objects") >= 1
                 and self.node.count_subscribers("hsr/cmd_vel") >= 2
+                and self.node.count_subscribers("hsr/head_camera/image_raw") >= image_subscribers
             )
 
         self.wait(ready, 60, "the graph to connect")

@@ -1,0 +1,60 @@
+"""The experiment (make run) in its debug size: every method through the real graph."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.graph
+ROOT = Path(__file__).resolve().parents[1]
+METHODS = ["BC", "DART (alpha=3)", "DART (alpha=6)", "Isotropic", "DAgger", "DAgger-B"]
+
+
+def test_debug_experiment_writes_the_report(tmp_path):
+    out = tmp_path / "run"
+    run = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "launch_scripts" / "experiment.py"),
+            "--profile",
+            "debug",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    results = json.loads((out / "results.json").read_text())["results"]
+    assert [r["method"] for r in results] == METHODS
+    for r in results:
+        assert r["demos"] == 5 and r["trials"] == 2 and 0 <= r["successes"] <= 2
+        assert r["robot_loss"] > 0 and r["supervisor_loss"] > 0
+    # DAgger retrains after each of its 2 demonstrations; the others fit twice.
+    assert [r["retrains"] for r in results] == [2, 2, 2, 2, 4, 2]
+    # DART's noise is the relative alpha times the first round's estimate.
+    dart3, dart6 = results[1], results[2]
+    assert dart6["sigma"] == pytest.approx([2 * v for v in dart3["sigma"]])
+    assert dart3["sigma"] == pytest.approx([3 * v for row in dart3["sigma_hat"] for v in row])
+    # Evaluation starts are disjoint from every training start.
+    manifests = {
+        p.parent.name: json.loads(p.read_text()) for p in (out / "data").glob("*/manifest.json")
+    }
+    train = {
+        e["seed"]
+        for name, m in manifests.items()
+        if not name.startswith("eval")
+        for e in m["episodes"]
+    }
+    evaluation = {
+        e["seed"] for name, m in manifests.items() if name.startswith("eval") for e in m["episodes"]
+    }
+    assert evaluation and train and not train & evaluation
+    report = (out / "report.md").read_text()
+    for method in METHODS:
+        assert f"| {method} | 5 | " in report
+    for plot in ("success.png", "covariate_shift.png", "sigma.png"):
+        assert (out / plot).stat().st_size > 5000
