@@ -32,6 +32,8 @@ from rosbags.interfaces import Qos
 from rosbags.typesys import Stores, get_typestore
 from rosgraph_msgs.msg import Clock
 
+from dart_teleop.node_main import RCLError
+
 PROGRESS_PERIOD = 2.0  # s of wall time between progress lines
 MAX_WAIT = 0.1  # s: the longest spin between two checks for due messages
 # s to wait for reliable subscribers' acknowledgements (Fast DDS heartbeats every 3 s)
@@ -275,7 +277,9 @@ def main(args=None):
         while not node.done:
             executor.spin_once(timeout_sec=node.publish_due())
         node.finish(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError) as err:
+        if isinstance(err, RCLError) and rclpy.ok():
+            raise  # not the shutdown signal racing the executor: a real error
         node.get_logger().info(f"interrupted after {node.published}/{node.total} messages")
     finally:
         executor.remove_node(node)
