@@ -17,6 +17,12 @@ from dart_trainer.training import predict
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def train(*args: str) -> subprocess.CompletedProcess:
+    """`ros2 run dart_trainer train ARGS`, as a user runs it."""
+    command = ["ros2", "run", "dart_trainer", "train", *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=300)
+
+
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     data = tmp_path_factory.mktemp("data")
@@ -45,26 +51,17 @@ def session(tmp_path_factory):
 
 def test_train_cli_fits_estimates_and_scales_sigma(session, tmp_path):
     out = tmp_path / "round1"
-    run = subprocess.run(
-        [
-            "ros2",
-            "run",
-            "dart_trainer",
-            "train",
-            "--sessions",
-            str(session),
-            "--out",
-            str(out),
-            "--alpha",
-            "3",
-            "--heldout-fraction",
-            "0.25",
-            "--epochs",
-            "3",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
+    run = train(
+        "--sessions",
+        str(session),
+        "--out",
+        str(out),
+        "--alpha",
+        "3",
+        "--heldout-fraction",
+        "0.25",
+        "--epochs",
+        "3",
     )
     assert run.returncode == 0, run.stdout + run.stderr
     result = json.loads((out / "round.json").read_text())
@@ -91,38 +88,10 @@ def test_train_cli_fits_estimates_and_scales_sigma(session, tmp_path):
 
 
 def test_train_cli_refuses_bad_input_with_the_reason(session, tmp_path):
-    missing = subprocess.run(
-        [
-            "ros2",
-            "run",
-            "dart_trainer",
-            "train",
-            "--sessions",
-            str(tmp_path / "nope"),
-            "--out",
-            str(tmp_path / "x"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    missing = train("--sessions", str(tmp_path / "nope"), "--out", str(tmp_path / "x"))
     assert missing.returncode == 2 and "nope" in missing.stderr
-    too_few = subprocess.run(
-        [
-            "ros2",
-            "run",
-            "dart_trainer",
-            "train",
-            "--sessions",
-            str(session),
-            "--out",
-            str(tmp_path / "y"),
-            "--heldout-fraction",
-            "1.0",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
+    too_few = train(
+        "--sessions", str(session), "--out", str(tmp_path / "y"), "--heldout-fraction", "1.0"
     )
     assert too_few.returncode == 2, too_few.stderr
     assert not (tmp_path / "y").exists()
@@ -135,25 +104,10 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
     from sim_probe import SimProbe
 
     out = tmp_path / "policy"
-    subprocess.run(
-        [
-            "ros2",
-            "run",
-            "dart_trainer",
-            "train",
-            "--sessions",
-            str(session),
-            "--out",
-            str(out),
-            "--heldout-fraction",
-            "0",
-            "--epochs",
-            "2",
-        ],
-        check=True,
-        capture_output=True,
-        timeout=300,
+    trained = train(
+        "--sessions", str(session), "--out", str(out), "--heldout-fraction", "0", "--epochs", "2"
     )
+    assert trained.returncode == 0, trained.stderr
     params = {"checkpoint": str(out), "output": "hsr/cmd_vel"}
     nodes = [
         NodeProcess(
