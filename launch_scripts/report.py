@@ -1,5 +1,7 @@
 """The experiment's report: runs/<timestamp>/report.md and its PNG plots.
 
+    python launch_scripts/report.py runs/a/results.json runs/b/results.json --out runs/ab
+
 Success per method with Wilson 95% intervals (pooled over seeds); supervisor success during
 collection; training and collection wall time; the surrogate loss on the supervisor's
 distribution beside the loss on the robot's own distribution (the paper's covariate-shift
@@ -109,7 +111,9 @@ def _plots(out: Path, rows: list, results: list) -> list[str]:
     return files
 
 
-def write_report(out: Path, profile_name: str, profile, results: list, *, wall_s: float) -> Path:
+def write_report(
+    out: Path, profile_name: str, profile, results: list, *, wall_s: float | None
+) -> Path:
     rows = _pooled(results)
     plots = _plots(out, rows, results)
     lines = [
@@ -119,7 +123,8 @@ def write_report(out: Path, profile_name: str, profile, results: list, *, wall_s
         f"each method's noise; the policy trained on all of them is evaluated on "
         f"{profile.evaluations} start seeds disjoint from every training seed, for "
         f"{len(profile.seeds)} seed(s) ({', '.join(map(str, profile.seeds))}); "
-        f"{profile.epochs} epochs at most; total wall time {wall_s / 60:.1f} min on this machine.",
+        f"{profile.epochs} epochs at most"
+        + (f"; total wall time {wall_s / 60:.1f} min on this machine." if wall_s else "."),
         "",
         "| method | demos | success | 95% interval | supervisor success in collection "
         "| training s (fits) | collection s | loss sup. / robot dist. |",
@@ -143,3 +148,33 @@ def write_report(out: Path, profile_name: str, profile, results: list, *, wall_s
     report = out / "report.md"
     report.write_text("\n".join(lines))
     return report
+
+
+def main(argv=None) -> int:
+    """Merge the results.json of several runs (e.g. seeds run apart) into one report."""
+    import argparse
+    import json
+    from types import SimpleNamespace
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("results", nargs="+", type=Path, help="results.json files")
+    parser.add_argument("--out", type=Path, required=True, help="directory for the report")
+    args = parser.parse_args(argv)
+    runs = [json.loads(p.read_text()) for p in args.results]
+    if (
+        len({(r["profile"], r["demos_initial"], r["demos_more"], r["evaluations"]) for r in runs})
+        > 1
+    ):
+        parser.error("the runs differ in profile; merge only runs of one profile")
+    first = runs[0]
+    seeds = tuple(s for r in runs for s in r["seeds"])
+    profile = SimpleNamespace(**{**first, "seeds": seeds})
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = [row for r in runs for row in r["results"]]
+    report = write_report(args.out, first["profile"], profile, results, wall_s=None)
+    print(report.read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
