@@ -58,3 +58,29 @@ def test_debug_experiment_writes_the_report(tmp_path):
         assert f"| {method} | 5 | " in report
     for plot in ("success.png", "covariate_shift.png", "sigma.png"):
         assert (out / plot).stat().st_size > 5000
+
+
+def test_report_merges_runs_of_several_seeds(tmp_path):
+    run = json.loads((ROOT / "docs" / "results" / "paper_seed0" / "results.json").read_text())
+    other = {**run, "seeds": [7], "results": [{**r, "seed": 7} for r in run["results"]]}
+    paths = []
+    for name, data in (("a", run), ("b", other)):
+        paths.append(tmp_path / f"{name}.json")
+        paths[-1].write_text(json.dumps(data))
+    merged = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "launch_scripts" / "report.py"),
+            *map(str, paths),
+            "--out",
+            str(tmp_path / "merged"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert merged.returncode == 0, merged.stderr
+    report = (tmp_path / "merged" / "report.md").read_text()
+    bc = run["results"][0]
+    assert f"| BC | 40 | {2 * bc['successes']}/40 " in report  # pooled over both seeds
+    assert "for 2 seed(s) (0, 7)" in report
