@@ -242,3 +242,27 @@ def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, t
     images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
     # What reached the recorder before the stop is whole and readable.
     assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 1
+
+
+def test_sigterm_closes_the_open_bag_cleanly(domain, ros_context, tmp_path):
+    data = tmp_path / "data"
+    params = {"data_dir": str(data), "session": "s"}
+    nodes = recording_graph(params, {"seed": 80}, domain=domain, log_dir=tmp_path)
+    probe = SimProbe(ros_context)
+    try:
+        assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
+        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
+        probe.reset()
+        probe.feed_labels(drive, steps=8)
+        recorder = nodes[0].process
+        os.kill(recorder.pid, signal.SIGTERM)  # mid-episode
+        assert recorder.wait(timeout=20) == 0, nodes[0].log()
+    finally:
+        probe.destroy()
+        for node in nodes:
+            node.stop()
+    (entry,) = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
+    assert entry["status"] == "complete"
+    assert (data / "s" / "episode_0000" / "metadata.yaml").is_file()
+    images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
+    assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 5
