@@ -149,6 +149,11 @@ class Experiment:
         )
         # The robot's own distribution: the expert's labels on the states the policy visits.
         data = load_session(self.out / "data" / session)
+        if not len(data):
+            raise RuntimeError(f"{session}: no (image, label, command) to score the policy on: "
+                               f"{data.report.summary()}")  # fmt: skip
+        if data.report.total["nonfinite"]:
+            self.log(f"{session}: pairs with NaN left out of the loss: {data.report.summary()}")
         robot_loss = float(np.mean((data.executed - data.labels) ** 2))  # as the fit's MSE
         successes = sum(e["success"] for e in manifest["episodes"])
         return {

@@ -67,6 +67,7 @@ class EpisodeSpec:
     sigma_first_after: bool = False  # the start Sigma logged just after the first image
     robot: bool = False  # also write /dart/robot/cmd_vel
     resend: tuple[int, ...] = ()  # frames whose image is written twice (a lockstep resend)
+    nan_labels: tuple[int, ...] = ()  # frames whose label is written with vx = NaN
 
 
 @dataclass
@@ -200,6 +201,8 @@ def write_episode(bag: Path, index: int, spec: EpisodeSpec, storage: str, rng) -
             if i >= spec.steps:
                 continue  # the terminal observation: no label, no command
             label = rng.uniform(-0.2, 0.2, 3)
+            if i in spec.nan_labels:
+                label[0] = np.nan
             if spec.robot:
                 out.write(ROBOT, ns + 1000, twist_msg(ns, rng.uniform(-0.2, 0.2, 3)))
             if i not in spec.drop_labels:

@@ -111,6 +111,17 @@ def test_unmatched_samples_are_counted_not_silently_dropped(tmp_path, storage):
 
 
 @pytest.mark.parametrize("storage", STORAGES)
+def test_pairs_holding_nan_are_counted_and_never_kept(tmp_path, storage):
+    truth = make_session(tmp_path / "s", [EpisodeSpec(steps=6, nan_labels=(1, 4))], storage=storage)
+    data = load_session(tmp_path / "s")
+    (report,) = data.report.episodes
+    assert (report.samples, report.nonfinite, report.unmatched) == (4, 2, 2)
+    assert np.isfinite(data.labels).all() and np.isfinite(data.executed).all()
+    assert_samples(data, [frames(truth.episodes[0], [0, 2, 3, 5])])
+    assert "'nonfinite': 2" in data.report.summary()
+
+
+@pytest.mark.parametrize("storage", STORAGES)
 def test_sigma_in_force_is_the_latest_at_or_before_the_command(tmp_path, storage):
     specs = [
         EpisodeSpec(steps=8, sigma_changes={4: SIGMA_B}),

@@ -32,7 +32,7 @@ def test_debug_experiment_writes_the_report(tmp_path):
     assert [r["method"] for r in results] == METHODS
     for r in results:
         assert r["demos"] == 5 and r["trials"] == 2 and 0 <= r["successes"] <= 2
-        assert r["robot_loss"] > 0 and r["supervisor_loss"] > 0
+        assert r["robot_loss"] > 0 and r["supervisor_loss"] > 0, (r, run.stdout[-3000:])
     # DAgger retrains after each of its 2 demonstrations; the others fit twice.
     assert [r["retrains"] for r in results] == [2, 2, 2, 2, 4, 2]
     # DART's noise is the relative alpha times the first round's estimate.

@@ -9,7 +9,7 @@ command of frame i + k (those stamped like frame i + k's image): the last k imag
 (offset tail), the first k frames' labels answer no image (offset head). Sigma is the latest
 /dart/sigma logged at or before the command's stamp (the bag's first before one arrives).
 Nothing unmatched is dropped silently: each episode has an `EpisodeReport` of what could not
-be paired, and why.
+be paired, and why; a pair holding a NaN or an infinity is not kept either, and is counted.
 
     data = load_session(["data/s1", "data/s2"], label_offset=5)
     data.images[j], data.labels[j], data.executed[j], data.sigma[j], data.episode[j]
@@ -79,6 +79,7 @@ ERRORS = (
     "images_without_executed",
     "labels_without_image",
     "executed_without_image",
+    "nonfinite",
 )
 NOT_ERRORS = ("terminal", "offset_head", "offset_tail", "duplicates")
 COUNTS = ("images", "samples", *ERRORS, *NOT_ERRORS)
@@ -95,6 +96,7 @@ class EpisodeReport:
     images_without_executed: int  # an error: the label frame has no executed command
     labels_without_image: int  # an error: a label stamped like no image
     executed_without_image: int  # an error: an executed command stamped like no image
+    nonfinite: int  # an error: the label or the executed command holds a NaN or an infinity
     terminal: int  # by design: the label frame is the episode's done observation
     offset_head: int  # by design: label frames before frame label_offset answer no image
     offset_tail: int  # by design: the label frame lies past the episode's end
@@ -337,6 +339,9 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
         counts["images_without_label"] += not has_label
         counts["images_without_executed"] += not has_executed
         if has_label and has_executed:
+            if not np.isfinite((*labels[stamp], *executed[stamp])).all():
+                counts["nonfinite"] += 1  # never trained on, never averaged into a loss
+                continue
             keep.append(i)
             keep_at.append(stamp)
     image_stamps = set(images)
