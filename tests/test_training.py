@@ -142,6 +142,17 @@ def test_predictions_respect_the_action_limits(data):
     np.testing.assert_allclose(np.abs(actions).max(axis=0), limits, rtol=1e-3)
 
 
+def test_predict_reads_read_only_images_as_the_sim_gives_them(data, fitted):
+    import warnings
+
+    images = data[0][:5].copy()
+    expected = predict(fitted[0], images)
+    images.flags.writeable = False  # hsr_sim's observations are read-only
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # torch warns on read-only memory
+        np.testing.assert_array_equal(predict(fitted[0], images), expected)
+
+
 def test_sigma_of_held_out_episodes_is_the_per_trajectory_mean(data):
     lengths = [5, 9, 14, 20, 7, 11, 16, 8, 12, 10]
     images, labels, ids = blob_data(lengths=lengths, seed=3)

@@ -203,7 +203,10 @@ def predict(model: PolicyNet, images: np.ndarray, batch_size: int = 64) -> np.nd
     try:
         with torch.inference_mode():
             for start in range(0, len(images), batch_size):
-                batch = torch.from_numpy(np.ascontiguousarray(images[start : start + batch_size]))
+                part = np.ascontiguousarray(images[start : start + batch_size])
+                if not part.flags.writeable:  # torch warns on read-only memory; copy instead
+                    part = part.copy()
+                batch = torch.from_numpy(part)
                 actions = model(preprocess(batch.to(device), model.config))
                 out[start : start + len(batch)] = actions.cpu().numpy()
     finally:

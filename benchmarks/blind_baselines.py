@@ -1,0 +1,87 @@
+"""How far a policy gets without looking: open-loop command sequences next to the expert.
+
+Each blind policy ignores the image and the state: it plays a fixed sequence of base
+velocities (drive in, sweep, zigzag). Their success on the same start seeds as the expert
+says how much of the task's success needs perception at all; a learned policy is only
+evidence of imitation where it beats the best of them.
+
+    MUJOCO_GL=egl PYTHONPATH=src/hsr_sim .venv/bin/python benchmarks/blind_baselines.py \\
+        --seeds 40 --first-seed 500
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+from hsr_sim.env import HsrClutterEnv
+from hsr_sim.expert import Expert
+
+FORWARD, LATERAL = 0.2, 0.2  # m/s: the action limits
+
+
+def zigzag(period: int, forward: float):
+    """Creep in at `forward` while sweeping full speed left and right, `period` steps a side."""
+    return lambda t: np.array([forward, LATERAL * (1 if (t // period) % 2 == 0 else -1), 0.0])
+
+
+def drive_then_sweep(side: int, steps_in: int = 40):
+    return lambda t: np.array([FORWARD, 0.0, 0.0] if t < steps_in else [0.0, side * LATERAL, 0.0])
+
+
+BLIND = {
+    "stand still": lambda t: np.zeros(3),
+    "drive in": lambda t: np.array([FORWARD, 0.0, 0.0]),
+    "drive in, sweep left": drive_then_sweep(+1),
+    "drive in, sweep right": drive_then_sweep(-1),
+    **{f"zigzag {p} steps, in at 0.1": zigzag(p, 0.1) for p in (8, 15, 25)},
+    "zigzag 15 steps, in at 0.05": zigzag(15, 0.05),
+}
+
+
+def run(env: HsrClutterEnv, act, seeds) -> tuple[int, float]:
+    """(successes, mean steps of the successful episodes) of `act(observation, t)`."""
+    successes, steps = 0, []
+    for seed in seeds:
+        observation, t = env.reset(seed), 0
+        while True:
+            observation, info = env.step(act(observation, t))
+            t += 1
+            if info["done"]:
+                successes += info["success"]
+                steps += [t] if info["success"] else []
+                break
+    return successes, float(np.mean(steps)) if steps else float("nan")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, default=40)
+    parser.add_argument("--first-seed", type=int, default=500)
+    parser.add_argument("--horizon", type=int, default=150)
+    args = parser.parse_args(argv)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    with HsrClutterEnv(horizon=args.horizon) as env:
+        expert = Expert(limits=env.action_limits)
+        policies = {
+            "expert (privileged state)": lambda o, t: expert.act(o.base_pose, o.object_poses)
+        }
+        policies |= {name: (lambda o, t, f=f: f(t)) for name, f in BLIND.items()}
+        print(f"{len(seeds)} seeds from {args.first_seed}, horizon {args.horizon}")
+        print(f"{'policy':<30} {'success':>12} {'steps':>6} {'s':>5}")
+        best = 0
+        for name, act in policies.items():
+            start = time.perf_counter()
+            successes, steps = run(env, act, seeds)
+            if name in BLIND:
+                best = max(best, successes)
+            print(
+                f"{name:<30} {successes:>4}/{len(seeds)} {successes / len(seeds):>5.0%} "
+                f"{steps:6.1f} {time.perf_counter() - start:5.0f}"
+            )
+    print(f"best blind policy: {best}/{len(seeds)} ({best / len(seeds):.0%})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
