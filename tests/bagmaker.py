@@ -68,6 +68,7 @@ class EpisodeSpec:
     robot: bool = False  # also write /dart/robot/cmd_vel
     resend: tuple[int, ...] = ()  # frames whose image is written twice (a lockstep resend)
     nan_labels: tuple[int, ...] = ()  # frames whose label is written with vx = NaN
+    terminal_executed: bool = False  # the terminal observation gets a command, no label
 
 
 @dataclass
@@ -198,8 +199,10 @@ def write_episode(bag: Path, index: int, spec: EpisodeSpec, storage: str, rng) -
                 {"episode": index, "seed": 100 + index, "step": i, "done": done,
                  "success": done, "goal_visible": done, "path_clear": done, "stamp": ns}
             ))  # fmt: skip
-            if i >= spec.steps:
-                continue  # the terminal observation: no label, no command
+            if i >= spec.steps:  # the terminal observation: no label, a command on request
+                if spec.terminal_executed:
+                    out.write(EXECUTED, ns + 3000, twist_msg(ns, [0.1, 0.0, 0.0]))
+                continue
             label = rng.uniform(-0.2, 0.2, 3)
             if i in spec.nan_labels:
                 label[0] = np.nan

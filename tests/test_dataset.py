@@ -111,6 +111,16 @@ def test_unmatched_samples_are_counted_not_silently_dropped(tmp_path, storage):
 
 
 @pytest.mark.parametrize("storage", STORAGES)
+def test_a_terminal_observation_answered_only_by_the_policy_is_no_error(tmp_path, storage):
+    # Evaluation: the policy answers the done observation, the supervisor may not.
+    truth = make_session(tmp_path / "s", [EpisodeSpec(steps=4, terminal_executed=True)],
+                         storage=storage)  # fmt: skip
+    (report,) = load_session(tmp_path / "s").report.episodes
+    assert (report.samples, report.terminal, report.unmatched) == (4, 1, 0)
+    assert report.executed_without_image == 0 and len(truth.episodes[0].stamps) == 5
+
+
+@pytest.mark.parametrize("storage", STORAGES)
 def test_pairs_holding_nan_are_counted_and_never_kept(tmp_path, storage):
     truth = make_session(tmp_path / "s", [EpisodeSpec(steps=6, nan_labels=(1, 4))], storage=storage)
     data = load_session(tmp_path / "s")

@@ -97,7 +97,8 @@ class EpisodeReport:
     labels_without_image: int  # an error: a label stamped like no image
     executed_without_image: int  # an error: an executed command stamped like no image
     nonfinite: int  # an error: the label or the executed command holds a NaN or an infinity
-    terminal: int  # by design: the label frame is the episode's done observation
+    terminal: int  # by design: the label frame is the episode's done observation, which
+    # needs no answer (kept as a sample only when it has both a label and a command)
     offset_head: int  # by design: label frames before frame label_offset answer no image
     offset_tail: int  # by design: the label frame lies past the episode's end
     duplicates: int  # a message whose topic had its stamp already (a resent one): ignored
@@ -333,7 +334,7 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
             continue
         stamp = int(frames[j])
         has_label, has_executed = stamp in labels, stamp in executed
-        if j == terminal_frame and not has_label and not has_executed:
+        if j == terminal_frame and not (has_label and has_executed):  # needs no answer
             counts["terminal"] += 1
             continue
         counts["images_without_label"] += not has_label
