@@ -83,7 +83,13 @@ def screen_seed(args, seed: int) -> dict:
         ("more", SEED_BLOCKS["more"], args.n1),
         ("eval", SEED_BLOCKS["eval"], args.evaluations),
     )}  # fmt: skip
-    config = TrainConfig(epochs=args.epochs, seed=seed, progress=False)
+    config = TrainConfig(
+        epochs=args.epochs,
+        seed=seed,
+        progress=False,
+        patience=args.patience or None,
+        val_fraction=args.val_fraction,
+    )
     with HsrClutterEnv(
         image_width=args.image_size,
         image_height=args.image_size,
@@ -114,15 +120,21 @@ def screen_seed(args, seed: int) -> dict:
                 config,
             )
             successes, robot_loss = evaluate(env, expert, model, starts["eval"])
+            # As experiment.py: the validation loss, or the training loss without validation.
+            sup_loss = report.best_val_loss
+            sup_loss = report.train_loss[report.best_epoch] if sup_loss is None else sup_loss
             out["methods"][method] = {
                 "successes": successes,
                 "supervisor_successes": supervised,
-                "supervisor_loss": report.best_val_loss,
+                "supervisor_loss": sup_loss,
                 "robot_loss": robot_loss,
+                "best_epoch": report.best_epoch,
+                "epochs_run": report.epochs_run,
             }
             print(f"[seed {seed}] {method}: {successes}/{args.evaluations}, supervisor "
-                  f"{supervised}/{args.n1}, loss sup. {report.best_val_loss:.4f} / robot "
-                  f"{robot_loss:.4f}", flush=True)  # fmt: skip
+                  f"{supervised}/{args.n1}, loss sup. {sup_loss:.4f} / robot "
+                  f"{robot_loss:.4f}, best epoch {report.best_epoch + 1} of {report.epochs_run}",
+                  flush=True)  # fmt: skip
     return out
 
 
@@ -134,6 +146,13 @@ def main(argv=None) -> int:
     parser.add_argument("--n1", type=int, default=30, help="more, with the method's noise")
     parser.add_argument("--evaluations", type=int, default=20)
     parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--patience", type=int, default=5, help="early stopping; 0: none")
+    parser.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.2,
+        help="validation episodes; 0: keep the last epoch",
+    )
     parser.add_argument("--horizon", type=int, default=150)
     parser.add_argument("--rate", type=float, default=10.0, help="control rate, Hz")
     parser.add_argument("--image-size", type=int, default=128)
