@@ -43,6 +43,7 @@ def _pooled(results: list) -> list[dict]:
                 "collect_s": sum(r["collect_wall_s"] for r in mine),
                 "sup_loss": float(np.mean([r["supervisor_loss"] for r in mine])),
                 "robot_loss": float(np.mean([r["robot_loss"] for r in mine])),
+                "per_seed": [r["successes"] for r in mine],
             }
         )
     return rows
@@ -130,14 +131,24 @@ def write_report(
         "| training s (fits) | collection s | loss sup. / robot dist. |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    seeds = len(profile.seeds) > 1
+    if seeds:  # one more column: the successes of each seed's own training run
+        lines[-2] += " per seed |"
+        lines[-1] += "---|"
     for r in rows:
         lines.append(
             f"| {r['method']} | {r['demos']} | {r['k']}/{r['n']} ({r['rate']:.0%}) | "
             f"[{r['low']:.0%}, {r['high']:.0%}] | {r['sup_k']}/{r['sup_n']} | "
             f"{r['train_s']:.0f} ({r['retrains']}) | {r['collect_s']:.0f} | "
             f"{r['sup_loss']:.4f} / {r['robot_loss']:.4f} |"
+            + (f" {', '.join(map(str, r['per_seed']))} |" if seeds else "")
         )
     lines += [
+        "",
+        "The interval is over the evaluation starts, pooled; it leaves out how much the "
+        "policies of different seeds (training runs) differ, which the per-seed column shows."
+        if seeds
+        else "The interval is over the evaluation starts of one training run.",
         "",
         "The paper (Laskey et al. 2017, Sec. 5.2, human supervisors on the real HSR, 20 "
         "evaluations): BC 49%, DART (alpha=3) 79%, DART (alpha=6) 72%.",

@@ -84,3 +84,4 @@ def test_report_merges_runs_of_several_seeds(tmp_path):
     bc = run["results"][0]
     assert f"| BC | 40 | {2 * bc['successes']}/40 " in report  # pooled over both seeds
     assert "for 2 seed(s) (0, 7)" in report
+    assert f" {bc['successes']}, {bc['successes']} |" in report  # per seed
