@@ -54,6 +54,16 @@ def free_domain():
     raise RuntimeError(f"every ROS_DOMAIN_ID in {DOMAIN_IDS} is held by another run")
 
 
+def spin_until(executor, done, timeout: float, period: float = 0.01) -> bool:
+    """Spin `executor` until `done()` is true (True) or `timeout` seconds pass (False)."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=period)
+    return True
+
+
 def graph_env(domain: int) -> dict[str, str]:
     return {"ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 

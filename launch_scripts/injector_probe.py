@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import rclpy
+from dart_launch import spin_until
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
@@ -48,12 +49,7 @@ class InjectorProbe:
         self.outstanding.discard(key)
 
     def spin_until(self, done, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
+        return spin_until(self.executor, done, timeout)
 
     def wait_for_injector(self, timeout: float = 30.0) -> None:
         connected = self.spin_until(

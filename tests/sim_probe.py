@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 import rclpy
+from dart_launch import spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
@@ -65,12 +66,7 @@ class SimProbe:
         self.joints[key(msg.header)] = dict(zip(msg.name, msg.position, strict=True))
 
     def spin_until(self, done, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
+        return spin_until(self.executor, done, timeout, period=0.02)
 
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, seconds)

@@ -7,7 +7,7 @@ import time
 import pytest
 import rclpy
 from bagmaker import IMAGE, LABEL, SIGMA, SIGMA_A, SIGMA_B, make_replay_bag, qos
-from dart_launch import NodeProcess, ros_args
+from dart_launch import NodeProcess, ros_args, spin_until
 from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -63,12 +63,7 @@ class ReplayProbe:
         )
 
     def spin_until(self, done, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not done():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.01)
-        return True
+        return spin_until(self.executor, done, timeout)
 
     def destroy(self):
         self.executor.remove_node(self.node)
