@@ -89,6 +89,7 @@ def screen_seed(args, seed: int) -> dict:
         progress=False,
         patience=args.patience or None,
         val_fraction=args.val_fraction,
+        augment_shift=args.augment_shift,
     )
     with HsrClutterEnv(
         image_width=args.image_size,
@@ -153,6 +154,7 @@ def main(argv=None) -> int:
         default=0.2,
         help="validation episodes; 0: keep the last epoch",
     )
+    parser.add_argument("--augment-shift", type=int, default=0, help="random shift, pixels")
     parser.add_argument("--horizon", type=int, default=150)
     parser.add_argument("--rate", type=float, default=10.0, help="control rate, Hz")
     parser.add_argument("--image-size", type=int, default=128)

@@ -9,7 +9,14 @@ import torch
 from dart_trainer import training
 from dart_trainer.dart_math import estimate_sigma
 from dart_trainer.policy_net import PolicyConfig, PolicyNet, channel_stats, preprocess
-from dart_trainer.training import TrainConfig, fit, predict, preload, split_episodes
+from dart_trainer.training import (
+    TrainConfig,
+    fit,
+    predict,
+    preload,
+    random_shift,
+    split_episodes,
+)
 
 SIZE, BLOB = 32, 6
 SMALL = PolicyConfig(image_size=(SIZE, SIZE), input_size=(16, 16), channels=(8, 16), hidden=32)
@@ -235,6 +242,8 @@ def test_bad_inputs_are_refused_with_the_field_named(data):
         ("val_fraction", 1.0),
         ("patience", 0),
         ("device", "warp_drive"),
+        ("augment_shift", -1),
+        ("augment_shift", True),
     ]:
         with pytest.raises(ValueError, match=field):
             TrainConfig(**{field: value})
@@ -257,3 +266,30 @@ def test_bad_inputs_are_refused_with_the_field_named(data):
     with pytest.raises(ValueError, match=r"unknown PolicyConfig keys \['colour'\]"):
         PolicyConfig.from_dict({"colour": 1})
     assert PolicyConfig.from_dict(SMALL.to_dict()) == SMALL
+
+
+def test_random_shift_moves_each_image_by_its_own_offset_within_the_bound():
+    torch.manual_seed(0)
+    x = torch.rand(64, 3, 8, 10)
+    shifted = random_shift(x, 2)
+    assert shifted.shape == x.shape and torch.equal(random_shift(x, 0), x)
+    padded = torch.nn.functional.pad(x, (2, 2, 2, 2), mode="replicate")
+    offsets = set()
+    for b in range(len(x)):
+        match = [
+            (i, j)
+            for i in range(5)
+            for j in range(5)
+            if torch.equal(padded[b, :, i : i + 8, j : j + 10], shifted[b])
+        ]
+        assert match, f"image {b} is no window of its padded self"
+        offsets.add(match[0])
+    assert len(offsets) > 10  # 25 possible: drawn per image, not once per batch
+
+
+def test_augmented_fit_is_seeded_and_still_learns(data):
+    images, labels, ids = data
+    config = replace(QUICK, augment_shift=2)
+    (a, report), (b, _) = (fit(images, labels, ids, config, policy_config=SMALL) for _ in range(2))
+    assert all(torch.equal(v, b.state_dict()[k]) for k, v in a.state_dict().items())
+    assert report.train_loss[-1] < 0.5 * report.train_loss[0]

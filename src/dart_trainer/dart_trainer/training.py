@@ -72,12 +72,18 @@ class TrainConfig:
     progress: bool = True
     # Samples per forward pass when validating and predicting (no gradients kept).
     eval_batch_size: int = 256
+    # Random-shift augmentation: each training image moved by up to this many pixels of the
+    # net's input in x and y (edges replicated), drawn anew every batch; 0: none.
+    augment_shift: int = 0
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "eval_batch_size"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
                 raise ValueError(f"{name} must be a positive integer; got {value!r}")
+        shift = self.augment_shift
+        if isinstance(shift, bool) or not isinstance(shift, int) or shift < 0:
+            raise ValueError(f"augment_shift must be an integer >= 0; got {shift!r}")
         for name in ("learning_rate", "weight_decay"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
@@ -237,14 +243,30 @@ def _deterministic(seed: int):
             torch.backends.cudnn.benchmark, torch.backends.cudnn.deterministic = previous[2:]
 
 
-def _train_epoch(model, optimizer, x, y, order: torch.Tensor, batch_size: int) -> float:
+def random_shift(x: torch.Tensor, shift: int) -> torch.Tensor:
+    """Each image of (B, C, h, w) moved by its own uniform offset in [-shift, shift] pixels in
+    x and y, edges replicated (the random-shift augmentation of DrQ, Kostrikov et al. 2020)."""
+    if shift == 0:
+        return x
+    n, _, h, w = x.shape
+    padded = F.pad(x, (shift, shift, shift, shift), mode="replicate")
+    offset = torch.randint(0, 2 * shift + 1, (2, n, 1), device=x.device)
+    rows = (offset[0] + torch.arange(h, device=x.device))[:, :, None]  # (B, h, 1)
+    cols = (offset[1] + torch.arange(w, device=x.device))[:, None, :]  # (B, 1, w)
+    picked = padded.permute(0, 2, 3, 1)[torch.arange(n, device=x.device)[:, None, None], rows, cols]
+    return picked.permute(0, 3, 1, 2).contiguous(memory_format=torch.channels_last)
+
+
+def _train_epoch(
+    model, optimizer, x, y, order: torch.Tensor, batch_size: int, shift: int = 0
+) -> float:
     """One pass in the given order; the mean training loss, read back once at the end."""
     model.train()
     total = torch.zeros((), device=x.device)
     for start in range(0, len(order), batch_size):
         batch = order[start : start + batch_size]
         optimizer.zero_grad(set_to_none=True)
-        loss = F.mse_loss(model(x[batch]), y[batch])
+        loss = F.mse_loss(model(random_shift(x[batch], shift)), y[batch])
         loss.backward()
         optimizer.step()
         total += loss.detach() * len(batch)
@@ -338,7 +360,15 @@ def fit(
         for epoch in progress:
             order = torch.from_numpy(rng.permutation(len(x_train))).to(device)
             report.train_loss.append(
-                _train_epoch(model, optimizer, x_train, y_train, order, config.batch_size)
+                _train_epoch(
+                    model,
+                    optimizer,
+                    x_train,
+                    y_train,
+                    order,
+                    config.batch_size,
+                    config.augment_shift,
+                )
             )
             if not len(x_val):
                 progress.set_postfix(train=f"{report.train_loss[-1]:.3g}")
