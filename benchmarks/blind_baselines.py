@@ -1,9 +1,11 @@
 """How far a policy gets without looking: open-loop command sequences next to the expert.
 
 Each blind policy ignores the image and the state: it plays a fixed sequence of base
-velocities (drive in, sweep, zigzag). Their success on the same start seeds as the expert
-says how much of the task's success needs perception at all; a learned policy is only
-evidence of imitation where it beats the best of them.
+velocities, either the expert's recorded commands of another layout (a demonstration
+replayed, as a policy that memorised one would) or a hand-made sweep (drive in, sweep,
+zigzag). Their success on the same start seeds as the expert says how much of the task's
+success needs perception at all; a learned policy is only evidence of imitation where it
+beats the best of them.
 
     MUJOCO_GL=egl PYTHONPATH=src/hsr_sim .venv/bin/python benchmarks/blind_baselines.py \\
         --seeds 40 --first-seed 500
@@ -39,6 +41,21 @@ BLIND = {
 }
 
 
+def demonstration(env: HsrClutterEnv, expert: Expert, seed: int) -> np.ndarray:
+    """The expert's commands over one episode from `seed`, (T, 3)."""
+    observation, commands = env.reset(seed), []
+    while True:
+        commands.append(expert.act(observation.base_pose, observation.object_poses))
+        observation, info = env.step(commands[-1])
+        if info["done"]:
+            return np.array(commands)
+
+
+def replay(commands: np.ndarray):
+    """Play `commands` open loop, then stand still: act(observation, t), observation unused."""
+    return lambda observation, t: commands[t] if t < len(commands) else np.zeros(3)
+
+
 def run(env: HsrClutterEnv, act, seeds) -> tuple[int, float]:
     """(successes, mean steps of the successful episodes) of `act(observation, t)`."""
     successes, steps = 0, []
@@ -59,6 +76,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=40)
     parser.add_argument("--first-seed", type=int, default=500)
     parser.add_argument("--horizon", type=int, default=150)
+    parser.add_argument("--demos", type=int, default=10, help="demonstrations to replay")
     args = parser.parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     with HsrClutterEnv(horizon=args.horizon) as env:
@@ -68,6 +86,13 @@ def main(argv=None) -> int:
         }
         policies |= {name: (lambda o, t, f=f: f(t)) for name, f in BLIND.items()}
         print(f"{len(seeds)} seeds from {args.first_seed}, horizon {args.horizon}")
+        replayed = [
+            run(env, replay(demonstration(env, expert, k)), seeds)[0] for k in range(args.demos)
+        ]
+        print(
+            f"expert demonstrations of seeds 0-{args.demos - 1} replayed: successes "
+            f"{replayed} of {len(seeds)}, mean {np.mean(replayed) / len(seeds):.0%}"
+        )
         print(f"{'policy':<30} {'success':>12} {'steps':>6} {'s':>5}")
         best = 0
         for name, act in policies.items():
