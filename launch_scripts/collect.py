@@ -26,7 +26,14 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from dart_teleop.interface import SIGMA, SIGMA_QOS, sigma_to_msg
+from dart_teleop.interface import (
+    EXECUTED_CMD,
+    RECORDER_STATUS,
+    SIGMA,
+    SIGMA_QOS,
+    SUPERVISOR_CMD,
+    sigma_to_msg,
+)
 
 LATCHED = QoSProfile(
     depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
@@ -63,6 +70,14 @@ def collection_graph(args) -> list[NodeSpec]:
     ]
 
 
+# What the recorder must hear before episodes start: the sim's observations and status, the
+# supervisor's labels and the executed commands (the injector's, or the policy's).
+RECORDED = ("hsr/head_camera/image_raw", "hsr/episode", SUPERVISOR_CMD, EXECUTED_CMD)
+RECORDER_LATCHED = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+
+
 class Driver:
     """Resets episodes and watches hsr/episode, checking the graph while it waits."""
 
@@ -73,6 +88,10 @@ class Driver:
         self.executor.add_node(self.node)
         self.status = {}  # episode -> latest values
         self.node.create_subscription(DiagnosticStatus, "hsr/episode", self._status, LATCHED)
+        self.recorder_matched = {}  # resolved topic -> publishers the recorder is matched to
+        self.node.create_subscription(
+            DiagnosticStatus, RECORDER_STATUS, self._recorder_status, RECORDER_LATCHED
+        )
         self.reset_client = self.node.create_client(Trigger, "hsr/reset")
         # The session's Sigma, latched on /dart/sigma as a user (or the trainer) would publish
         # it: the injector applies it and the recorder writes it at the start of every bag.
@@ -80,6 +99,9 @@ class Driver:
 
     def publish_sigma(self, sigma) -> None:
         self.sigma_pub.publish(sigma_to_msg(np.reshape(sigma, (3, 3))))
+
+    def _recorder_status(self, msg):
+        self.recorder_matched = {kv.key: int(kv.value) for kv in msg.values}
 
     def _status(self, msg):
         values = {kv.key: kv.value for kv in msg.values}
@@ -93,7 +115,14 @@ class Driver:
                 raise TimeoutError(f"timed out after {timeout:.0f}s waiting for {what}")
             self.executor.spin_once(timeout_sec=0.05)
 
-    def wait_ready(self, image_subscribers: int = 1) -> None:
+    def wait_ready(self, image_subscribers: int = 1, recorded=RECORDED) -> None:
+        """Until the graph is connected: as this driver sees it, and as the recorder does.
+
+        The recorder must be matched with a publisher of each of `recorded` before the first
+        reset, or the bag loses what they send until discovery ends (under load, seconds).
+        """
+        wanted = [self.node.resolve_topic_name(topic) for topic in recorded]
+
         def ready():
             # The recorder (and this driver) listen to hsr/episode; the teleop to the sim.
             return (
@@ -102,9 +131,14 @@ class Driver:
                 and self.node.count_subscribers("hsr/objects") >= 1
                 and self.node.count_subscribers("hsr/cmd_vel") >= 2
                 and self.node.count_subscribers("hsr/head_camera/image_raw") >= image_subscribers
+                and all(self.recorder_matched.get(topic, 0) >= 1 for topic in wanted)
             )
 
-        self.wait(ready, 60, "the graph to connect")
+        try:
+            self.wait(ready, 60, "the graph to connect")
+        except TimeoutError as err:
+            missing = [t for t in wanted if self.recorder_matched.get(t, 0) < 1]
+            raise TimeoutError(f"{err}; the recorder has no publisher on {missing}") from err
 
     def run_episode(self, episode: int, timeout: float) -> dict:
         future = self.reset_client.call_async(Trigger.Request())

@@ -23,13 +23,14 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from collect import Driver
+from collect import RECORDED, Driver
 from dart_launch import Graph, NodeSpec, free_domain
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from report import write_report
 
+from dart_teleop.interface import ROBOT_CMD
 from dart_trainer.dataset import load_session
 from dart_trainer.offline import train_round
 from dart_trainer.training import TrainConfig
@@ -102,6 +103,8 @@ class Experiment:
         # Everyone who answers an image must listen before the first reset: the recorder,
         # and the policy when there is one.
         images = 1 + sum(spec.executable == "policy" for spec in specs)
+        robot = [s for s in specs if s.executable == "policy" and s.params.get("output") == ROBOT_CMD]
+        recorded = RECORDED + ((ROBOT_CMD,) if robot else ())  # DAgger: the policy's too
         injector = [spec.params for spec in specs if spec.executable == "injector"]
         sigma = injector[0]["sigma"] if injector else ZERO_SIGMA  # no noise in evaluation
         """Run `episodes` episodes through the graph; the session's manifest and wall time."""
@@ -115,7 +118,7 @@ class Experiment:
             try:
                 driver = Driver(context, graph)
                 driver.publish_sigma(sigma)  # the injector's, latched: every bag records it
-                driver.wait_ready(image_subscribers=images)
+                driver.wait_ready(image_subscribers=images, recorded=recorded)
                 for k in range(episodes):
                     driver.run_episode(k, timeout=600)
                     if after_episode is not None:
@@ -188,7 +191,7 @@ class Experiment:
                     NodeSpec(
                         "dart_trainer",
                         "policy",
-                        {"checkpoint": round1.checkpoint, "output": "dart/robot/cmd_vel"},
+                        {"checkpoint": round1.checkpoint, "output": ROBOT_CMD},
                     )
                 ]
             if dagger == "every":

@@ -46,6 +46,13 @@ class SimProbe:
         sub(TwistStamped, "dart/supervisor/cmd_vel", lambda m: self._twist(self.labels, m), DEEP)
         sub(TwistStamped, "hsr/cmd_vel", lambda m: self._twist(self.commands, m), DEEP)
         sub(JointState, "hsr/joint_states", self._joints, DEEP)
+        self.recorder_matched = {}  # the recorder's dart/recorder/status: topic -> publishers
+        sub(
+            DiagnosticStatus,
+            "dart/recorder/status",
+            lambda m: self.recorder_matched.update({kv.key: int(kv.value) for kv in m.values}),
+            LATCHED,
+        )
         self.reset_client = self.node.create_client(Trigger, "hsr/reset")
         self._answered = None  # stamp of the observation feed_labels() answered last
 
@@ -67,6 +74,14 @@ class SimProbe:
 
     def spin_until(self, done, timeout: float) -> bool:
         return spin_until(self.executor, done, timeout, period=0.02)
+
+    def wait_recorder(self, topics=("/hsr/head_camera/image_raw", "/hsr/episode"), timeout=30.0):
+        """Until the recorder is matched with a publisher on each topic (or TimeoutError)."""
+        if not self.spin_until(
+            lambda: all(self.recorder_matched.get(t, 0) >= 1 for t in topics), timeout
+        ):
+            raise TimeoutError(f"the recorder hears no publisher on some of {topics}: "
+                               f"{self.recorder_matched}")  # fmt: skip
 
     def spin_for(self, seconds: float) -> None:
         self.spin_until(lambda: False, seconds)

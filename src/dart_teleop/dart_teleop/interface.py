@@ -15,6 +15,7 @@ SUPERVISOR_CMD = "dart/supervisor/cmd_vel"  # the clean label
 EXECUTED_CMD = "hsr/cmd_vel"  # the command the robot executes
 ROBOT_CMD = "dart/robot/cmd_vel"  # the learned policy's command
 SIGMA = "dart/sigma"
+RECORDER_STATUS = "dart/recorder/status"  # latched: publishers matched per recorded topic
 
 # Commands: reliable; the depth only absorbs bursts (lockstep never queues more than one).
 COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)

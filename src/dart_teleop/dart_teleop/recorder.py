@@ -7,6 +7,8 @@ header stamp), so cross-topic arrival order does not matter. The Sigma in force 
 the start of every bag. See dart_teleop.session for the layout and the manifest, and
 dart_teleop.bag for crash safety (`recorder --repair DIR` after a SIGKILL).
 
+  pub dart/recorder/status  (DiagnosticStatus, latched) publishers matched per recorded topic
+                                        (key: the topic, value: the count), on every change
   srv dart/recorder/pause   (SetBool)  pause / resume writing; paused messages are counted
   srv dart/recorder/discard (Trigger)  move the current (or last) episode aside
 """
@@ -18,7 +20,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rcl_interfaces.srv import GetParameters
@@ -62,6 +64,10 @@ TOPICS = {
     "hsr/joint_states": (JointState, "sensor_msgs/msg/JointState", DEEP),
     "hsr/objects": (PoseArray, "geometry_msgs/msg/PoseArray", DEEP),
 }
+LATCHED_STATUS = QoSProfile(
+    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+STATUS_PERIOD = 0.1  # s between checks of the matched publishers
 PENDING_LIMIT = 500  # stamped messages held until the episode they belong to is announced
 
 
@@ -170,15 +176,24 @@ class Recorder(Node):
         self.mode, self.sigma_param = "unknown", None
         self.latest_stamp = 0
         self.names = {}  # relative -> resolved topic
+        self.subscriptions_by_topic = {}
         for topic, (cls, _, qos) in TOPICS.items():
             sub = self.create_subscription(
                 cls, topic, lambda data, t=topic: self.message_callback(t, data), qos, raw=True
             )
             self.names[topic] = sub.topic_name
+            self.subscriptions_by_topic[topic] = sub
+        # Whoever starts episodes can wait on this until every source is connected: a
+        # publisher not yet matched would lose its first messages to the bag.
+        self.status_pub = self.create_publisher(DiagnosticStatus, interface.RECORDER_STATUS,
+                                                LATCHED_STATUS)  # fmt: skip
+        self.matched = None
+        self.publish_status()
         self.injector_params = self.create_client(GetParameters, "injector/get_parameters")
         self.create_service(SetBool, "dart/recorder/pause", self.pause_callback)
         self.create_service(Trigger, "dart/recorder/discard", self.discard_callback)
         self.create_timer(self.flush_period, self.housekeeping_callback)
+        self.create_timer(STATUS_PERIOD, self.publish_status)
         self.add_post_set_parameters_callback(self.parameters_callback)
         self.get_logger().info(f"recording into {root} ({self.storage})")
 
@@ -275,6 +290,11 @@ class Recorder(Node):
             self._write(self.current, interface.SIGMA, stamp, self.sigma)
         self._ask_injector()
         self.get_logger().info(f"episode {number} (seed {record.seed}) -> {path.name}")
+        unheard = [self.names[t] for t in (interface.SUPERVISOR_CMD, interface.EXECUTED_CMD)
+                   if not self.subscriptions_by_topic[t].get_publisher_count()]  # fmt: skip
+        if unheard:
+            self.get_logger().warning(f"episode {number} starts with no publisher on {unheard}: "
+                                      "its observations will lack those")  # fmt: skip
 
     def _release_pending(self) -> None:
         held, self.pending = self.pending, []
@@ -363,6 +383,17 @@ class Recorder(Node):
             f"{record.dir}: {record.steps} steps, success={record.success}, "
             f"{sum(record.counts.values())} messages" + (f", UNMATCHED {bad}" if bad else "")
         )
+
+    def publish_status(self) -> None:
+        """dart/recorder/status: the publishers matched on each recorded topic, on change."""
+        matched = {self.names[t]: sub.get_publisher_count()
+                   for t, sub in self.subscriptions_by_topic.items()}  # fmt: skip
+        if matched == self.matched:
+            return
+        self.matched = matched
+        msg = DiagnosticStatus(name="recorder", message=self.stopped or "recording")
+        msg.values = [KeyValue(key=topic, value=str(n)) for topic, n in matched.items()]
+        self.status_pub.publish(msg)
 
     def housekeeping_callback(self) -> None:
         now = time.monotonic()
