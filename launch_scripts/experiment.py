@@ -103,8 +103,10 @@ class Experiment:
         # Everyone who answers an image must listen before the first reset: the recorder,
         # and the policy when there is one.
         images = 1 + sum(spec.executable == "policy" for spec in specs)
-        robot = [s for s in specs if s.executable == "policy" and s.params.get("output") == ROBOT_CMD]
-        recorded = RECORDED + ((ROBOT_CMD,) if robot else ())  # DAgger: the policy's too
+        dagger = any(
+            s.executable == "policy" and s.params.get("output") == ROBOT_CMD for s in specs
+        )
+        recorded = RECORDED + ((ROBOT_CMD,) if dagger else ())  # DAgger: the policy's too
         injector = [spec.params for spec in specs if spec.executable == "injector"]
         sigma = injector[0]["sigma"] if injector else ZERO_SIGMA  # no noise in evaluation
         """Run `episodes` episodes through the graph; the session's manifest and wall time."""
