@@ -34,7 +34,11 @@ class SimProbe:
         self.images = {}  # stamp -> (height, width, encoding, bytes)
         self.clock = []  # nanoseconds
         self.labels, self.commands, self.joints = {}, {}, {}
-        sub = self.node.create_subscription
+        self.subscriptions = {}  # topic -> this probe's subscription
+
+        def sub(cls, topic, callback, qos):
+            self.subscriptions[topic] = self.node.create_subscription(cls, topic, callback, qos)
+
         sub(DiagnosticStatus, "hsr/episode", self._episode, LATCHED)
         sub(Image, "hsr/head_camera/image_raw", self._image, DEEP)
         sub(
@@ -74,6 +78,11 @@ class SimProbe:
 
     def spin_until(self, done, timeout: float) -> bool:
         return spin_until(self.executor, done, timeout, period=0.02)
+
+    def hears(self, *topics) -> bool:
+        """Whether this probe's subscriptions are matched with a publisher on each topic:
+        until then (DDS discovery; under load, seconds) their messages do not reach it."""
+        return all(self.subscriptions[t].get_publisher_count() >= 1 for t in topics)
 
     def wait_recorder(self, topics=("/hsr/head_camera/image_raw", "/hsr/episode"), timeout=30.0):
         """Until the recorder is matched with a publisher on each topic (or TimeoutError)."""

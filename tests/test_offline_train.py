@@ -122,7 +122,11 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
     probe = SimProbe(ros_context)
     try:
         assert probe.spin_until(
-            lambda: probe.node.count_subscribers("hsr/head_camera/image_raw") >= 2, 60
+            lambda: (
+                probe.node.count_subscribers("hsr/head_camera/image_raw") >= 2
+                and probe.hears("hsr/head_camera/image_raw", "hsr/cmd_vel")
+            ),
+            60,
         )
         probe.reset()
         status = probe.wait_episode_done(0, timeout=120)  # the policy alone drives lockstep

@@ -34,6 +34,8 @@ def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
                 probe.node.count_subscribers("dart/supervisor/cmd_vel") >= 2
                 and probe.node.count_subscribers("hsr/cmd_vel") >= 2
                 and probe.node.count_subscribers("hsr/objects") >= 1
+                and probe.hears("hsr/head_camera/image_raw", "dart/supervisor/cmd_vel")
+                and probe.hears("hsr/cmd_vel")
             ),
             30,
         ), [n.log() for n in nodes]
