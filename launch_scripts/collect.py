@@ -140,6 +140,20 @@ class Driver:
             missing = [t for t in wanted if self.recorder_matched.get(t, 0) < 1]
             raise TimeoutError(f"{err}; the recorder has no publisher on {missing}") from err
 
+    def wait_closed(self, session_dir: Path, episodes: int, timeout: float = 60.0) -> None:
+        """Until the recorder has closed the session's first `episodes` bags: stopping it
+        sooner would cut off what it still has queued (under load, seconds of it)."""
+        manifest = Path(session_dir) / "manifest.json"
+
+        def closed():
+            if not manifest.exists():
+                return False
+            listed = json.loads(manifest.read_text())["episodes"]
+            done = [e for e in listed if e["status"] not in ("recording",)]
+            return len(done) >= episodes
+
+        self.wait(closed, timeout, f"the recorder to close {episodes} episodes")
+
     def run_episode(self, episode: int, timeout: float) -> dict:
         future = self.reset_client.call_async(Trigger.Request())
         self.wait(future.done, 30, "/hsr/reset")
@@ -201,6 +215,7 @@ def main(argv=None) -> int:
                     f"in {status['step']} steps; success so far {successes}/{k + 1}",
                     flush=True,
                 )
+            driver.wait_closed(session_dir, args.episodes)
         except ChildDied as err:
             print(f"collect: a node died, stopping the session: {err}", file=sys.stderr)
             code = 1

@@ -125,6 +125,7 @@ class Experiment:
                     driver.run_episode(k, timeout=600)
                     if after_episode is not None:
                         after_episode(driver, k)
+                driver.wait_closed(self.out / "data" / session, episodes)
             finally:
                 context.try_shutdown()
                 graph.stop(first=("teleop", "policy", "injector", "sim"))

@@ -151,3 +151,11 @@ def test_repair_marks_salvaged_and_unreadable_episodes(tmp_path):
     assert (tmp_path / "s" / "broken" / "episode_0000").is_dir()  # the original is kept
     manifest = Session.open(tmp_path / "s").data["episodes"]
     assert [e["status"] for e in manifest] == ["repaired", "incomplete"]
+
+
+def test_closing_a_bag_twice_is_harmless(tmp_path):
+    bag = EpisodeBag(tmp_path / "b", storage="mcap")
+    bag.add_topic("/t", "std_msgs/msg/String", [])
+    bag.close()
+    bag.close()  # the recorder's shutdown may reach a bag a callback already closed
+    assert (tmp_path / "b" / "metadata.yaml").is_file()

@@ -45,6 +45,7 @@ class EpisodeBag:
         self.connections = {}
         self.counts = Counter()
         self._last_flush = time.monotonic()
+        self.closed = False
 
     def has_topic(self, topic: str) -> bool:
         return topic in self.connections
@@ -73,7 +74,10 @@ class EpisodeBag:
         self._last_flush = time.monotonic()
 
     def close(self) -> None:
-        self.writer.close()
+        """Write the footer and metadata; a second call does nothing."""
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
 
 
 @dataclass(frozen=True)

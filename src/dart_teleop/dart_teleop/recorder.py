@@ -431,7 +431,10 @@ class Recorder(Node):
         if not self.stopped:
             for episode in (self.closing, self.current):
                 if episode:
-                    self._close(episode)
+                    try:
+                        self._close(episode)
+                    except Exception as err:  # the others still close; the manifest is saved
+                        self.get_logger().error(f"{episode.record.dir}: close failed: {err!r}")
             self.session.data["stopped"] = "shut down"
             self.session.save()
         super().destroy_node()
