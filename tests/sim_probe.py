@@ -51,14 +51,14 @@ class SimProbe:
         sub(TwistStamped, "hsr/cmd_vel", lambda m: self._twist(self.commands, m), DEEP)
         sub(JointState, "hsr/joint_states", self._joints, DEEP)
         self.recorder_matched = {}  # the recorder's dart/recorder/status: topic -> publishers
-        sub(
-            DiagnosticStatus,
-            "dart/recorder/status",
-            lambda m: self.recorder_matched.update({kv.key: int(kv.value) for kv in m.values}),
-            LATCHED,
-        )
+        self.recorder_message = ""  # and its message: "recording" or why recording stopped
+        sub(DiagnosticStatus, "dart/recorder/status", self._recorder_status, LATCHED)
         self.reset_client = self.node.create_client(Trigger, "hsr/reset")
         self._answered = None  # stamp of the observation feed_labels() answered last
+
+    def _recorder_status(self, msg):
+        self.recorder_matched.update({kv.key: int(kv.value) for kv in msg.values})
+        self.recorder_message = msg.message
 
     def _episode(self, msg):
         status = {kv.key: kv.value for kv in msg.values}

@@ -232,6 +232,7 @@ def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, t
         huge = Parameter("min_free_mb", value=10**9).to_parameter_msg()
         assert probe.call(setter, SetParameters.Request(parameters=[huge])).results[0].successful
         assert nodes[0].wait_for_log("recording stopped: disk space low", timeout=10)
+        assert probe.spin_until(lambda: probe.recorder_message.startswith("disk space low"), 10)
         probe.feed_labels(drive, steps=5)  # not recorded any more; the node stays up
         assert nodes[0].alive()
     finally:

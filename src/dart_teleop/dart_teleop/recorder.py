@@ -187,7 +187,7 @@ class Recorder(Node):
         # publisher not yet matched would lose its first messages to the bag.
         self.status_pub = self.create_publisher(DiagnosticStatus, interface.RECORDER_STATUS,
                                                 LATCHED_STATUS)  # fmt: skip
-        self.matched = None
+        self.matched = None  # (counts, stopped) last published
         self.publish_status()
         self.injector_params = self.create_client(GetParameters, "injector/get_parameters")
         self.create_service(SetBool, "dart/recorder/pause", self.pause_callback)
@@ -385,12 +385,13 @@ class Recorder(Node):
         )
 
     def publish_status(self) -> None:
-        """dart/recorder/status: the publishers matched on each recorded topic, on change."""
+        """dart/recorder/status: publishers matched per recorded topic (and whether recording
+        stopped), whenever either changes."""
         matched = {self.names[t]: sub.get_publisher_count()
                    for t, sub in self.subscriptions_by_topic.items()}  # fmt: skip
-        if matched == self.matched:
+        if (matched, self.stopped) == self.matched:
             return
-        self.matched = matched
+        self.matched = matched, self.stopped
         msg = DiagnosticStatus(name="recorder", message=self.stopped or "recording")
         msg.values = [KeyValue(key=topic, value=str(n)) for topic, n in matched.items()]
         self.status_pub.publish(msg)
