@@ -149,8 +149,7 @@ class Driver:
             if not manifest.exists():
                 return False
             listed = json.loads(manifest.read_text())["episodes"]
-            done = [e for e in listed if e["status"] not in ("recording",)]
-            return len(done) >= episodes
+            return sum(e["status"] != "recording" for e in listed) >= episodes
 
         self.wait(closed, timeout, f"the recorder to close {episodes} episodes")
 

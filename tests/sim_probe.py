@@ -84,6 +84,15 @@ class SimProbe:
         until then (DDS discovery; under load, seconds) their messages do not reach it."""
         return all(self.subscriptions[t].get_publisher_count() >= 1 for t in topics)
 
+    def drive_recording(self, timeout: float = 30.0):
+        """Once sim and recorder are up and the recorder hears the sim: a label publisher to
+        answer the sim's observations with (feed_labels), the teleop's stand-in."""
+        if not self.spin_until(lambda: self.node.count_subscribers("hsr/episode") >= 2, timeout):
+            raise TimeoutError("the sim and the recorder do not both listen to hsr/episode")
+        drive = self.node.create_publisher(self.LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
+        self.wait_recorder(timeout=timeout)
+        return drive
+
     def wait_recorder(self, topics=("/hsr/head_camera/image_raw", "/hsr/episode"), timeout=30.0):
         """Until the recorder is matched with a publisher on each topic (or TimeoutError)."""
         if not self.spin_until(

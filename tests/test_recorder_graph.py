@@ -117,9 +117,7 @@ def test_sigkilled_recorder_keeps_closed_episodes_and_the_open_one_is_repaired(
     nodes = recording_graph(params, {"seed": 30, "horizon": 400}, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     try:
-        assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
-        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
-        probe.wait_recorder()
+        drive = probe.drive_recording()
         probe.reset()  # episode 0: no teleop, so the sim waits; feed it from the probe below
         probe.feed_labels(drive, steps=20)
         probe.reset()  # episode 1 supersedes 0, which is closed after close_grace
@@ -174,16 +172,8 @@ def test_pause_discard_and_refusals(domain, ros_context, tmp_path):
     try:
         pause = probe.node.create_client(SetBool, "dart/recorder/pause")
         discard = probe.node.create_client(Trigger, "dart/recorder/discard")
-        assert probe.spin_until(
-            lambda: (
-                pause.service_is_ready()
-                and discard.service_is_ready()
-                and probe.node.count_subscribers("hsr/episode") >= 2
-            ),
-            30,
-        )
-        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
-        probe.wait_recorder()
+        assert probe.spin_until(lambda: pause.service_is_ready() and discard.service_is_ready(), 30)
+        drive = probe.drive_recording()
         probe.reset()
         probe.feed_labels(drive, steps=5)
         assert probe.call(pause, SetBool.Request(data=True)).message == "paused"
@@ -221,9 +211,7 @@ def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, t
     nodes = recording_graph(params, {"seed": 50}, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     try:
-        assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
-        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
-        probe.wait_recorder()
+        drive = probe.drive_recording()
         probe.reset()
         probe.feed_labels(drive, steps=10)
         # The real free-space check, with the threshold raised above what the disk has.
@@ -254,9 +242,7 @@ def test_sigterm_closes_the_open_bag_cleanly(domain, ros_context, tmp_path):
     nodes = recording_graph(params, {"seed": 80}, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     try:
-        assert probe.spin_until(lambda: probe.node.count_subscribers("hsr/episode") >= 2, 30)
-        drive = probe.node.create_publisher(type(probe).LABEL_TYPE, "dart/supervisor/cmd_vel", 10)
-        probe.wait_recorder()
+        drive = probe.drive_recording()
         probe.reset()
         probe.feed_labels(drive, steps=8)
         recorder = nodes[0].process
