@@ -3,9 +3,9 @@
 Each blind policy ignores the image and the state: it plays a fixed sequence of base
 velocities, either the expert's recorded commands of another layout (a demonstration
 replayed, as a policy that memorised one would) or a hand-made sweep (drive in, sweep,
-zigzag). Their success on the same start seeds as the expert says how much of the task's
-success needs perception at all; a learned policy is only evidence of imitation where it
-beats the best of them.
+zigzag, search one bay beside the divider or both in turn). Their success on the same start
+seeds as the expert says how much of the task's success needs perception at all; a learned
+policy is only evidence of imitation where it beats the best of them.
 
     MUJOCO_GL=egl PYTHONPATH=src/hsr_sim .venv/bin/python benchmarks/blind_baselines.py \\
         --seeds 40 --first-seed 500
@@ -31,6 +31,34 @@ def drive_then_sweep(side: int, steps_in: int = 40):
     return lambda t: np.array([FORWARD, 0.0, 0.0] if t < steps_in else [0.0, side * LATERAL, 0.0])
 
 
+def bay(side: int, shift: int = 12, period: int = 10, forward: float = 0.05):
+    """Sidestep `shift` steps toward one bay (+1: y > 0), then creep in zigzagging there."""
+
+    def act(t):
+        if t < shift:
+            return np.array([0.0, side * LATERAL, 0.0])
+        t -= shift
+        side_now = 1 if ((t + period // 2) // period) % 2 == 0 else -1
+        return np.array([forward, LATERAL * side_now, 0.0])
+
+    return act
+
+
+def both_bays(first: int = 50, forward: float = 0.08):
+    """Search the left bay for `first` steps, back out, sidestep, search the right bay."""
+    left, right = bay(+1, forward=forward), bay(-1, shift=30, forward=forward)
+    back = 15  # steps backing out at full speed
+
+    def act(t):
+        if t < first:
+            return left(t)
+        if t < first + back:
+            return np.array([-FORWARD, 0.0, 0.0])
+        return right(t - first - back)
+
+    return act
+
+
 BLIND = {
     "stand still": lambda t: np.zeros(3),
     "drive in": lambda t: np.array([FORWARD, 0.0, 0.0]),
@@ -38,6 +66,9 @@ BLIND = {
     "drive in, sweep right": drive_then_sweep(-1),
     **{f"zigzag {p} steps, in at 0.1": zigzag(p, 0.1) for p in (8, 15, 25)},
     "zigzag 15 steps, in at 0.05": zigzag(15, 0.05),
+    "left bay, zigzag": bay(+1),
+    "right bay, zigzag": bay(-1),
+    "both bays in turn": both_bays(),
 }
 
 

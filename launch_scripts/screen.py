@@ -7,7 +7,7 @@ held-out start seeds. About 2 minutes per seed at the paper's size, against ~15 
 graph: use it to choose settings, then confirm with `experiment.py --profile paper`.
 DAgger needs the policy in the loop and stays with experiment.py.
 
-    python launch_scripts/screen.py --seeds 0 1 2 --methods bc dart3 dart6 --horizon 150
+    python launch_scripts/screen.py --seeds 0 1 2 --methods bc dart3 dart6 --horizon 120
 """
 
 import argparse
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
         help="validation episodes; 0: keep the last epoch",
     )
     parser.add_argument("--augment-shift", type=int, default=0, help="random shift, pixels")
-    parser.add_argument("--horizon", type=int, default=150)
+    parser.add_argument("--horizon", type=int, default=120)
     parser.add_argument("--rate", type=float, default=10.0, help="control rate, Hz")
     parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--out", help="write the results as JSON here")

@@ -26,7 +26,7 @@ import numpy as np
 
 from hsr_sim import geometry
 from hsr_sim import model as world
-from hsr_sim.task import CORRIDOR_WIDTH, object_footprint, on_shelf
+from hsr_sim.task import CORRIDOR_WIDTH, DIVIDER, bay_interval, object_footprint, on_shelf
 
 LANE_MARGIN = 0.02  # m added each side of the success corridor
 STANDOFF = 0.16  # m from the goal's centre to the fingertips at the end
@@ -39,8 +39,8 @@ SWEEP_SPEED = 0.15  # m/s while sweeping
 GAIN = 4.0  # 1/s, proportional gain on hand position
 HEADING_GAIN = 2.0  # 1/s, proportional gain on the heading (target: facing +x)
 ROOM_WEIGHT = 10.0  # cost per metre of missing room beyond the lane
+PILE_SLACK = 0.03  # m of room wanted beyond a pile's packed width (pushed objects turn)
 _FRONT = world.SHELF_X0 - 0.05  # where the lane starts, in front of the shelf
-_HALF_WIDTH = world.SHELF_WIDTH / 2
 _HAND = world.HAND_HALF_WIDTH
 
 
@@ -92,30 +92,34 @@ def _hand_velocity(hand: np.ndarray, poses: np.ndarray) -> np.ndarray:
         for region in obstacles
         if geometry.overlaps(lane, region) and region.points[:, 0].min() < depth - CLEARANCE
     ]
+    static = [*regions, DIVIDER]  # what the arm must not be dragged sideways through
     if not blocking:
-        return _go_to(hand, np.array([goal[0] - STANDOFF, goal[1]]), regions)
+        return _go_to(hand, np.array([goal[0] - STANDOFF, goal[1]]), static)
     at_depth = abs(hand[0] - depth) <= DEPTH_TOLERANCE
-    sweeps = [_Sweep(hand, side, goal[1], lane_half, blocking, regions) for side in (1, -1)]
+    bay = bay_interval(goal[1])
+    sweeps = [_Sweep(hand, side, goal[1], lane_half, blocking, regions, bay) for side in (1, -1)]
     if at_depth:  # carry on with a sweep under way, else start the cheaper one
         sweep = min(sweeps, key=lambda s: (not s.under_way(hand, at_depth=True), s.cost))
     else:
         sweep = min(sweeps, key=lambda s: s.cost)
     if not sweep.under_way(hand, at_depth):
-        return _go_to(hand, np.array([depth, sweep.entry]), regions)
+        return _go_to(hand, np.array([depth, sweep.entry]), static)
     if at_depth:
         return np.array([GAIN * (depth - hand[0]), sweep.side * SWEEP_SPEED])
     return np.array([np.clip(GAIN * (depth - hand[0]), -SPEED, SPEED), 0.0])
 
 
 class _Sweep:
-    """A sweep toward `side` (+1: +y) across the lane centred on `lane_y`.
+    """A sweep toward `side` (+1: +y) across the lane centred on `lane_y`, in the goal's bay.
 
     Its cost is the hand's way to the entry line plus, heavily, any room missing beyond the
-    lane for the swept obstacles and the bystanders they would shove, up to the wall.
+    lane for the swept obstacles and the bystanders they would shove, up to the bay's wall
+    (`bay`: its low and high y), and a penalty when the entry line leaves no room for the hand.
     """
 
-    def __init__(self, hand, side: int, lane_y: float, lane_half: float, blocking, regions):
+    def __init__(self, hand, side: int, lane_y: float, lane_half: float, blocking, regions, bay):
         self.side = side
+        near_wall, far_wall = sorted(side * np.asarray(bay))  # in coordinates growing to `side`
 
         def span(region):  # lateral extent, in coordinates growing toward `side`
             lateral = side * region.points[:, 1]
@@ -132,8 +136,8 @@ class _Sweep:
             low, high = span(region)
             if edge < low < pile_end and region not in blocking:
                 pile_end += high - low
-        missing = max(0.0, pile_end + CLEARANCE - _HALF_WIDTH)
-        entry_fits = abs(self.entry) <= _HALF_WIDTH - _HAND - 0.005
+        missing = max(0.0, pile_end + PILE_SLACK - far_wall)
+        entry_fits = side * self.entry >= near_wall + _HAND + 0.005
         self.cost = abs(hand[1] - self.entry) + ROOM_WEIGHT * missing + (0 if entry_fits else 10)
 
     def under_way(self, hand, at_depth: bool) -> bool:

@@ -49,10 +49,13 @@ BASE_FORCE_LIMIT = (150.0, 150.0, 40.0)  # N, N, N m
 # ---- the cupboard ----
 SHELF_X0 = 0.75  # front edge of the shelf board
 SHELF_DEPTH = 0.40  # front edge to back wall
-SHELF_WIDTH = 1.00  # between the side walls, centred on y = 0
+SHELF_WIDTH = 1.20  # between the side walls, centred on y = 0
 SHELF_Z = 0.50  # top of the shelf board
 SHELF_CLEARANCE = 0.42  # shelf board to the cupboard's top board
 WALL = 0.02  # wall thickness
+# A divider board splits the back of the shelf into two bays (y > 0 and y < 0): it runs from
+# DIVIDER_FRONT behind the shelf's front edge to the back wall, shelf board to top board.
+DIVIDER_FRONT = 0.10
 
 
 @dataclass(frozen=True)
@@ -169,6 +172,7 @@ def _cupboard_xml() -> str:
             _box("wall_left", (x0, half_w, SHELF_Z), (x1 + WALL, half_w + WALL, top), wood),
             _box("wall_right", (x0, -half_w - WALL, SHELF_Z), (x1 + WALL, -half_w, top), wood),
             _box("wall_back", (x1, -half_w, SHELF_Z), (x1 + WALL, half_w, top), wood),
+            _box("divider", (x0 + DIVIDER_FRONT, -WALL / 2, SHELF_Z), (x1, WALL / 2, top), wood),
             _box(
                 "top_board", (x0, -half_w - WALL, top), (x1 + WALL, half_w + WALL, top + WALL), wood
             ),

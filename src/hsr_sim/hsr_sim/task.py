@@ -5,9 +5,9 @@ least `MIN_GOAL_PIXELS` goal pixels in a segmentation render, and the *path is c
 obstacle footprint overlaps the corridor, as wide as the gripper, from the fingertips to the
 goal on the shelf plane. The task samples and scores; it never steps physics or renders.
 
-Layouts: the goal stands anywhere in the back of the shelf; one or two tall obstacles stand
-on the line of sight from the head camera to the goal, just in front of it, so that the goal
-starts hidden; the other obstacles stand anywhere else on the shelf.
+Layouts: the goal stands anywhere in the back of either bay beside the divider; one or two
+tall obstacles stand on the line of sight from the head camera to the goal, just in front of
+it, so that the goal starts hidden; the other obstacles stand anywhere else on the shelf.
 """
 
 from dataclasses import dataclass
@@ -23,7 +23,7 @@ MIN_GOAL_PIXELS = 100  # goal pixels needed in a 128 x 128 image (scaled with th
 _REFERENCE_AREA = 128 * 128
 
 GOAL_X_RANGE = (world.SHELF_X0 + 0.20, world.SHELF_X0 + world.SHELF_DEPTH - 0.07)
-GOAL_Y_RANGE = (-0.25, 0.25)
+GOAL_BAY_Y_RANGE = (0.25, 0.36)  # m from the divider's centre, in either bay
 START_RANGES = ((-0.05, 0.0), (-0.06, 0.06), (-0.1, 0.1))  # base x, y (m), theta (rad)
 OCCLUDERS = ("cracker_box", "bleach_cleanser")  # tall enough to hide the goal
 OCCLUDER_GAP = (0.02, 0.04)  # m between a hiding obstacle and what it stands in front of
@@ -51,13 +51,27 @@ def object_footprint(name: str, pose) -> geometry.Polygon:
     return geometry.footprint(pose, _SPECS[name].half_extents)
 
 
+def _divider() -> geometry.Polygon:
+    x0, x1 = world.SHELF_X0 + world.DIVIDER_FRONT, world.SHELF_X0 + world.SHELF_DEPTH
+    return geometry.rectangle((x0, 0.0), (x1, 0.0), world.WALL)
+
+
+DIVIDER = _divider()  # the divider board's footprint on the shelf plane
+
+
+def bay_interval(goal_y: float) -> tuple[float, float]:
+    """The (low, high) y between the walls of the bay the goal stands in (back of the shelf)."""
+    half_w, board = world.SHELF_WIDTH / 2, world.WALL / 2
+    return (board, half_w) if goal_y >= 0 else (-half_w, -board)
+
+
 def corridor(gripper_xy, goal_xy) -> geometry.Polygon:
     """The region the gripper sweeps on its way to the goal."""
     return geometry.rectangle(gripper_xy, goal_xy, CORRIDOR_WIDTH)
 
 
 def path_clear(gripper_xy, object_poses) -> bool:
-    """No obstacle on the shelf overlaps the corridor from the gripper to the goal.
+    """No obstacle on the shelf, nor the divider, overlaps the corridor from gripper to goal.
 
     `object_poses` is (N, 7), goal first, in the order of `world.OBJECT_NAMES`. A goal that
     left the shelf has no path to it.
@@ -66,6 +80,8 @@ def path_clear(gripper_xy, object_poses) -> bool:
     if not on_shelf(goal):
         return False
     lane = corridor(gripper_xy, goal[:2])
+    if geometry.overlaps(lane, DIVIDER):
+        return False
     return not any(
         on_shelf(pose) and geometry.overlaps(lane, object_footprint(name, pose))
         for name, pose in zip(world.OBJECT_NAMES[1:], object_poses[1:], strict=True)
@@ -115,7 +131,8 @@ class ClutterTask:
     def _sample_layout(self, camera_xy: np.ndarray) -> dict[str, np.ndarray]:
         rng = self.random
         goal = world.GOAL.name
-        goal_xy = np.array([rng.uniform(*GOAL_X_RANGE), rng.uniform(*GOAL_Y_RANGE)])
+        bay = rng.choice([-1.0, 1.0])
+        goal_xy = np.array([rng.uniform(*GOAL_X_RANGE), bay * rng.uniform(*GOAL_BAY_Y_RANGE)])
         layout = {goal: self._pose(goal, goal_xy, rng.uniform(-np.pi, np.pi))}
         # One or two hiders on the line of sight, each just in front of the previous one.
         sight = (goal_xy - camera_xy) / np.linalg.norm(goal_xy - camera_xy)
@@ -168,7 +185,7 @@ class ClutterTask:
 
 
 def _fits(name: str, pose, layout) -> bool:
-    """Inside the shelf and PLACEMENT_GAP clear of every object already placed."""
+    """Inside the shelf, PLACEMENT_GAP clear of the divider and of every object placed."""
     grown = geometry.footprint(pose, _SPECS[name].half_extents + PLACEMENT_GAP)
     x, y = grown.points[:, 0], grown.points[:, 1]
     half_w = world.SHELF_WIDTH / 2
@@ -178,6 +195,10 @@ def _fits(name: str, pose, layout) -> bool:
         and y.min() >= -half_w
         and y.max() <= half_w
     )
-    return inside and not any(
-        geometry.overlaps(grown, object_footprint(other, p)) for other, p in layout.items()
+    return (
+        inside
+        and not geometry.overlaps(grown, DIVIDER)
+        and not any(
+            geometry.overlaps(grown, object_footprint(other, p)) for other, p in layout.items()
+        )
     )
