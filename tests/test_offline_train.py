@@ -131,8 +131,13 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
         probe.reset()
         status = probe.wait_episode_done(0, timeout=120)  # the policy alone drives lockstep
         assert status["step"] == "25" or status["success"] == "true"
-        answered = [s for s in probe.images if s in probe.commands]
-        assert len(answered) >= int(status["step"])  # every step answered, stamped like its image
+
+        # Every step answered, stamped like its image (the last command may reach the probe
+        # after the episode's status: two topics, no order between them).
+        def answered():
+            return len([s for s in probe.images if s in probe.commands])
+
+        assert probe.spin_until(lambda: answered() >= int(status["step"]), 10), answered()
         setter = probe.node.create_client(SetParameters, "policy/set_parameters")
         assert setter.wait_for_service(timeout_sec=10)
         bad = Parameter("checkpoint", value=str(tmp_path / "missing")).to_parameter_msg()

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from hsr_sim import model as world
 from hsr_sim.env import HsrClutterEnv
 from hsr_sim.expert import Expert, rollout
 
@@ -59,3 +60,39 @@ def test_bad_state_shapes_raise_value_error(env):
         Expert().act(observation.base_pose[:2], observation.object_poses)
     with pytest.raises(ValueError, match=r"object_poses must have shape \(6, 7\)"):
         Expert().act(observation.base_pose, observation.object_poses[:3])
+
+
+def _lone_goal_poses(goal_xy):
+    """The goal upright on the shelf at `goal_xy`, every obstacle on the floor far away."""
+    rows = []
+    for i, spec in enumerate(world.OBJECTS):
+        if i == 0:
+            rows.append([*goal_xy, world.SHELF_Z + spec.size[2] / 2, 1.0, 0.0, 0.0, 0.0])
+        else:
+            rows.append([3.0 + 0.4 * i, 3.0, spec.size[2] / 2, 1.0, 0.0, 0.0, 0.0])
+    return np.array(rows)
+
+
+def test_expert_backs_out_of_the_wrong_bay_before_crossing_the_divider():
+    poses = _lone_goal_poses((1.0, 0.3))  # left bay
+    hand_deep_right = np.array([0.95, -0.3])
+    command = Expert().act([*(hand_deep_right - world.GRIPPER_OFFSET), 0.0], poses)
+    assert command[0] < -0.1 and abs(command[1]) < 1e-9  # straight back first
+    hand_in_front = np.array([0.70, -0.3])  # in front of the divider's end
+    command = Expert().act([*(hand_in_front - world.GRIPPER_OFFSET), 0.0], poses)
+    assert command[1] > 0.1  # now sideways, toward the goal's bay
+
+
+def test_searching_the_wrong_bay_blind_never_succeeds(env):
+    """A blind search of the left bay (sidestep, then creep in zigzagging) fails wherever the
+    goal stands in the right one: the divider keeps the hand out and blocks the corridor."""
+    right_bay = [seed for seed in range(500, 520) if env.reset(seed).object_poses[0, 1] < 0]
+    assert len(right_bay) >= 4
+    for seed in right_bay[:4]:
+        env.reset(seed)
+        for t in range(env.horizon):
+            lateral = 0.2 if t < 12 or ((t - 12 + 5) // 10) % 2 == 0 else -0.2
+            _, info = env.step([0.0 if t < 12 else 0.05, lateral, 0.0])
+            assert not info["success"], f"seed {seed}, step {t}"
+            if info["done"]:
+                break
