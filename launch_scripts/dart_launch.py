@@ -13,6 +13,7 @@ import contextlib
 import fcntl
 import os
 import random
+import shutil
 import signal
 import subprocess
 import tempfile
@@ -96,7 +97,11 @@ class Process:
 
     def __init__(self, command: list[str], *, name: str, domain: int, log_dir=None):
         self.name = name
-        log_dir = Path(log_dir or tempfile.mkdtemp(prefix="dart_teleop-"))
+        # Without a log_dir the log goes to a temporary directory of its own, removed when the
+        # process leaves its `with` block cleanly (exit code 0, no exception) and kept otherwise,
+        # so that a failure can still be read.
+        self._own_log_dir = None if log_dir else Path(tempfile.mkdtemp(prefix="dart_teleop-"))
+        log_dir = Path(log_dir or self._own_log_dir)
         self.log_path = log_dir / f"{name}.log"
         env = {**os.environ, **graph_env(domain), "PYTHONUNBUFFERED": "1"}
         env["RCUTILS_COLORIZED_OUTPUT"] = "0"
@@ -109,8 +114,10 @@ class Process:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.stop()
+    def __exit__(self, exc_type, *exc):
+        code = self.stop()
+        if self._own_log_dir and exc_type is None and code == 0:
+            shutil.rmtree(self._own_log_dir, ignore_errors=True)
 
     @property
     def returncode(self):

@@ -3,7 +3,9 @@
 import ast
 import os
 import re
+import shutil
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -116,3 +118,29 @@ def test_second_setup_does_nothing_but_check():
     out = run([str(ROOT / "launch_scripts" / "setup.sh")], cwd=ROOT)
     assert out.returncode == 0, out.stdout + out.stderr
     assert out.stdout.strip().splitlines() == ["setup: ready"], out.stdout
+
+
+@pytest.mark.parametrize(("code", "kept"), [(0, False), (3, True)])
+def test_a_process_without_log_dir_keeps_its_log_only_when_it_fails(code, kept):
+    from dart_launch import Process
+
+    command = [sys.executable, "-c", f"print('hello'); raise SystemExit({code})"]
+    with Process(command, name="probe", domain=0) as process:
+        process.process.wait(20)
+        assert "hello" in process.log()
+    assert process.log_path.exists() == kept
+    if kept:
+        shutil.rmtree(process.log_path.parent)
+
+
+def test_a_process_left_by_an_exception_keeps_its_log():
+    from dart_launch import Process
+
+    with (
+        pytest.raises(RuntimeError),
+        Process([sys.executable, "-c", "pass"], name="probe", domain=0) as process,
+    ):
+        process.process.wait(20)
+        raise RuntimeError("the caller failed")
+    assert process.log_path.exists()
+    shutil.rmtree(process.log_path.parent)
