@@ -58,9 +58,13 @@ def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
     changed = [not np.array_equal(a, b) for a, b in itertools.pairwise(frames)]
     assert np.mean(changed) > 0.9  # the robot moves: consecutive frames differ
     # Lockstep: every observation but the last of each episode got a label and a command,
-    # stamped like the image; /clock went forward only.
+    # stamped like the image; /clock went forward only. Counted from the first command the
+    # probe heard: the injector's writer may match the probe's reader a few steps late
+    # (discovery is matched from each side on its own).
     answered = [s for s in stamps if s in probe.commands]
-    assert len(answered) >= len(stamps) - 3
+    heard = [s for s in stamps if s >= min(probe.commands)]
+    assert len(heard) >= len(stamps) - 10, (len(heard), len(stamps))
+    assert len(answered) >= len(heard) - 3
     assert set(probe.commands) <= set(probe.labels) <= set(stamps)
     for s in answered:
         np.testing.assert_allclose(probe.commands[s], probe.labels[s])  # mode none
