@@ -45,7 +45,7 @@ class Profile:
     evaluations: int  # M: start seeds of the evaluation, disjoint from training
     seeds: tuple  # experiment seeds (each a full repetition)
     epochs: int
-    horizon: int = 120  # steps (12 s): the expert needs 47 on average, p95 63 (hsr_sim_report)
+    horizon: int = 120  # steps (12 s): the expert takes 43 on average, p95 57 (hsr_sim_report)
 
 
 PROFILES = {
