@@ -51,12 +51,11 @@ def object_footprint(name: str, pose) -> geometry.Polygon:
     return geometry.footprint(pose, _SPECS[name].half_extents)
 
 
-def _divider() -> geometry.Polygon:
-    x0, x1 = world.SHELF_X0 + world.DIVIDER_FRONT, world.SHELF_X0 + world.SHELF_DEPTH
-    return geometry.rectangle((x0, 0.0), (x1, 0.0), world.WALL)
-
-
-DIVIDER = _divider()  # the divider board's footprint on the shelf plane
+DIVIDER = geometry.rectangle(  # the divider board's footprint on the shelf plane
+    (world.SHELF_X0 + world.DIVIDER_FRONT, 0.0),
+    (world.SHELF_X0 + world.SHELF_DEPTH, 0.0),
+    world.WALL,
+)
 
 
 def bay_interval(goal_y: float) -> tuple[float, float]:
