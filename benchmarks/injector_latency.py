@@ -15,43 +15,35 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from geometry_msgs.msg import TwistStamped
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "launch_scripts"))
+from dart_bringup.launch import NodeProcess, Process, free_domain
+from dart_bringup.probe import GraphProbe
+from dart_interface import names, qos
 
-from dart_launch import NodeProcess, Process, free_domain  # noqa: E402
-from geometry_msgs.msg import TwistStamped  # noqa: E402
-
-from dart_teleop import interface  # noqa: E402
-
+HERE = Path(__file__).resolve().parent
 TARGET = 1.3
 SIGMA = [4e-4, 1e-4, 0.0, 1e-4, 2e-4, 0.0, 0.0, 0.0, 9e-4]
 
 
-class PingPong:
+class PingPong(GraphProbe):
+    """Sends one label at a time on each hop and times its answer."""
+
     def __init__(self, context, hops: dict[str, tuple[str, str]]):
-        self.node = rclpy.create_node("latency_probe", context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+        super().__init__(context, "latency_probe")
         self.pubs, self.answered = {}, None
         for name, (out_topic, in_topic) in hops.items():
-            self.pubs[name] = self.node.create_publisher(
-                TwistStamped, out_topic, interface.COMMAND_QOS
-            )
-            self.node.create_subscription(
-                TwistStamped, in_topic, self._answer, interface.COMMAND_QOS
-            )
+            self.pubs[name] = self.node.create_publisher(TwistStamped, out_topic, qos.COMMAND_QOS)
+            self.node.create_subscription(TwistStamped, in_topic, self._answer, qos.COMMAND_QOS)
 
     def _answer(self, msg):
         self.answered = msg.header.stamp.nanosec
 
     def wait_connected(self, timeout=30.0):
-        deadline = time.monotonic() + timeout
-        while any(p.get_subscription_count() == 0 for p in self.pubs.values()):
-            if time.monotonic() > deadline:
-                raise TimeoutError("hops did not connect")
-            self.executor.spin_once(timeout_sec=0.05)
+        def connected():
+            return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+
+        self.wait(connected, timeout, "both hops to connect")
         for name in self.pubs:  # warm up both paths
             for i in range(50):
                 self.round_trip(name, i)
@@ -79,7 +71,7 @@ def main(argv=None) -> int:
         relay = Process(
             [
                 sys.executable,
-                str(ROOT / "benchmarks" / "relay_node.py"),
+                str(HERE / "relay_node.py"),
                 "--ros-args",
                 "-r",
                 "in:=bench/relay/in",
@@ -102,7 +94,7 @@ def main(argv=None) -> int:
                 context,
                 {
                     "relay": ("bench/relay/in", "bench/relay/out"),
-                    "injector": (interface.SUPERVISOR_CMD, interface.EXECUTED_CMD),
+                    "injector": (names.SUPERVISOR_CMD, names.EXECUTED_CMD),
                 },
             )
             probe.wait_connected()

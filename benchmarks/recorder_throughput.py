@@ -19,10 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "launch_scripts"))
+from dart_bringup.launch import NodeProcess, Process, free_domain, graph_env
 
-from dart_launch import NodeProcess, Process, free_domain, graph_env  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 
 def run(rate: float, seconds: float, data_dir: Path, name: str) -> tuple[int, int, int, float]:
@@ -35,7 +34,7 @@ def run(rate: float, seconds: float, data_dir: Path, name: str) -> tuple[int, in
             domain=domain,
         )
         bare = Process(
-            [sys.executable, str(ROOT / "benchmarks" / "raw_counter.py")],
+            [sys.executable, str(HERE / "raw_counter.py")],
             name="raw_counter",
             domain=domain,
             log_dir=data_dir,
@@ -44,7 +43,7 @@ def run(rate: float, seconds: float, data_dir: Path, name: str) -> tuple[int, in
             source = subprocess.run(
                 [
                     sys.executable,
-                    str(ROOT / "benchmarks" / "image_source.py"),
+                    str(HERE / "image_source.py"),
                     "--rate",
                     str(rate),
                     "--seconds",

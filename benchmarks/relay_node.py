@@ -5,7 +5,7 @@ from geometry_msgs.msg import TwistStamped
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from dart_teleop.interface import COMMAND_QOS
+from dart_interface.qos import COMMAND_QOS
 
 
 class Relay(Node):

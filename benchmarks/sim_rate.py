@@ -12,7 +12,6 @@ never ends), measured in alternating windows of the same run. Target: node/core 
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -21,13 +20,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "launch_scripts"))
-
-from dart_launch import NodeProcess, free_domain  # noqa: E402
-
-from dart_teleop.recorder import header_stamp  # noqa: E402
-from hsr_sim.env import HsrClutterEnv  # noqa: E402
+from dart_bringup.launch import NodeProcess, free_domain
+from dart_teleop.cdr import header_stamp
+from hsr_sim.env import HsrClutterEnv
 
 TARGET = 0.7
 HORIZON = 100_000  # the largest the sim accepts: the zero-command episode never ends

@@ -10,8 +10,9 @@ import sys
 
 import numpy as np
 import rclpy
-from dart_launch import NodeProcess, free_domain
-from injector_probe import InjectorProbe
+
+from dart_bringup.launch import NodeProcess, free_domain
+from dart_bringup.probe import InjectorProbe
 
 SIGMA_1 = np.array([[4e-4, 1e-4, 0.0], [1e-4, 2e-4, 0.0], [0.0, 0.0, 9e-4]])
 SIGMA_2 = np.array([[1e-4, 0.0, -5e-5], [0.0, 6e-4, 0.0], [-5e-5, 0.0, 2e-4]])

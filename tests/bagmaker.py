@@ -8,7 +8,6 @@ label or command (as the sim and recorder produce them). Labels and executed com
 their image's stamp; executed = label + noise. Unmatched samples are made on request.
 """
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,6 +16,8 @@ from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, Qo
 from rosbags.interfaces import QosTime as T
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
+
+from dart_interface.manifest import EpisodeRecord, Manifest, write_manifest
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 IMAGE = "/hsr/head_camera/image_raw"
@@ -148,10 +149,11 @@ RECORDED_QOS = {
 class BagWriter:
     """A rosbags Writer that adds each topic's connection (with its recorded QoS) on first use."""
 
-    def __init__(self, path: Path, storage: str, topic_qos=None):
+    def __init__(self, path: Path, storage: str, topic_qos=None, namespace: str = ""):
         self.writer = Writer(path, version=9, storage_plugin=StoragePlugin[storage.upper()])
         self.connections = {}
         self.topic_qos = topic_qos or TOPIC_QOS
+        self.namespace = namespace.rstrip("/")  # prefixed to every topic written
 
     def __enter__(self):
         self.writer.open()
@@ -163,7 +165,7 @@ class BagWriter:
     def write(self, topic: str, log_ns: int, msg) -> None:
         if topic not in self.connections:
             self.connections[topic] = self.writer.add_connection(
-                topic, msg.__msgtype__, typestore=TYPESTORE,
+                self.namespace + topic, msg.__msgtype__, typestore=TYPESTORE,
                 offered_qos_profiles=[self.topic_qos.get(topic, qos(10))],
             )  # fmt: skip
         self.writer.write(
@@ -171,7 +173,9 @@ class BagWriter:
         )
 
 
-def write_episode(bag: Path, index: int, spec: EpisodeSpec, storage: str, rng) -> EpisodeTruth:
+def write_episode(
+    bag: Path, index: int, spec: EpisodeSpec, storage: str, rng, namespace: str = ""
+) -> EpisodeTruth:
     frames = spec.steps + int(spec.done)
     start = (index + 1) * 1000 * 10**9 + 7  # sim time runs on; odd ns catch rounding
     stamps = start + PERIOD_NS * np.arange(frames, dtype=np.int64)
@@ -180,7 +184,7 @@ def write_episode(bag: Path, index: int, spec: EpisodeSpec, storage: str, rng) -
     executed = np.full((frames, 3), np.nan)
     sigma = np.empty((frames, 3, 3))
     current = SIGMA_A
-    with BagWriter(bag, storage) as out:
+    with BagWriter(bag, storage, namespace=namespace) as out:
         first_sigma_ns = int(stamps[0]) + (1000 if spec.sigma_first_after else 0)
         for i, ns in enumerate(stamps.tolist()):
             if i in spec.sigma_changes:
@@ -229,23 +233,27 @@ def write_episode(bag: Path, index: int, spec: EpisodeSpec, storage: str, rng) -
     return EpisodeTruth(bag.name, stamps, images, labels, executed, sigma, spec)
 
 
-def make_session(path: Path, specs, *, storage: str = "mcap", seed: int = 0) -> SessionTruth:
-    """A session directory as the recorder writes it, with a `discarded/` episode to ignore."""
+def make_session(
+    path: Path, specs, *, storage: str = "mcap", seed: int = 0, namespace: str = ""
+) -> SessionTruth:
+    """A session directory as the recorder writes it, with a `discarded/` episode to ignore.
+
+    `namespace` ("/robot2") prefixes every topic, as a graph run under `-r __ns:=/robot2`."""
     rng = np.random.default_rng(seed)
     path.mkdir(parents=True)
     truths, entries = [], []
     for index, spec in enumerate(specs):
-        truth = write_episode(path / f"episode_{index:04d}", index, spec, storage, rng)
+        bag = path / f"episode_{index:04d}"
+        truth = write_episode(bag, index, spec, storage, rng, namespace)
         truths.append(truth)
-        entries.append({
-            "episode": index, "dir": truth.dir, "seed": 100 + index, "steps": spec.steps,
-            "success": spec.done, "mode": "gaussian", "sigma": SIGMA_A.ravel().tolist(),
-            "counts": {}, "unmatched": {}, "status": spec.status,
-        })  # fmt: skip
+        entries.append(EpisodeRecord(
+            episode=index, dir=truth.dir, seed=100 + index, steps=spec.steps,
+            success=spec.done, mode="gaussian", sigma=SIGMA_A.ravel().tolist(),
+            status=spec.status,
+        ))  # fmt: skip
     (path / "discarded").mkdir()
     write_episode(path / "discarded" / "episode_0099", 99, EpisodeSpec(steps=3), storage, rng)
-    manifest = {"session": path.name, "storage": storage, "episodes": entries}
-    (path / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    write_manifest(path, Manifest(session=path.name, storage=storage, episodes=entries))
     return SessionTruth(path, truths)
 
 

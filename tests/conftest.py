@@ -1,14 +1,8 @@
 """Shared fixtures: a ROS domain of the test's own, and an rclpy context on it."""
 
-import sys
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "launch_scripts"))
-
-from dart_launch import free_domain  # noqa: E402
+from dart_bringup.launch import free_domain
 
 
 @pytest.fixture

@@ -6,13 +6,17 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
+from bagmaker import image_msg, status_msg, twist_msg
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 from rosbags.interfaces import QosTime as T
 
-from dart_teleop.bag import TYPESTORE, EpisodeBag, SalvageError, salvage
-from dart_teleop.session import EpisodeRecord, Session, repair_session, stamp_report
+from dart_interface import names
+from dart_interface.manifest import EpisodeRecord, ManifestError, read_manifest
+from dart_teleop.bag import TYPESTORE, EpisodeBag, SalvageError, recorded_namespace, salvage
+from dart_teleop.session import Session, repair_session, stamp_report
 
 TWIST = "geometry_msgs/msg/TwistStamped"
 LATCHED = Qos(
@@ -61,8 +65,7 @@ def test_closed_bag_round_trips_with_its_qos(tmp_path, storage):
 
 WRITER = textwrap.dedent(
     """
-    import sys, time
-    sys.path.insert(0, {tests!r})
+    import time
     from test_bag import TWIST, LATCHED, twist
     from dart_teleop.bag import EpisodeBag
     bag = EpisodeBag({path!r}, storage={storage!r}, flush_period=0.05)
@@ -81,8 +84,13 @@ WRITER = textwrap.dedent(
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_sigkilled_bag_is_salvaged_up_to_its_last_flush(tmp_path, storage):
     path = tmp_path / "ep"
-    script = WRITER.format(tests=os.path.dirname(__file__), path=str(path), storage=storage)
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    script = WRITER.format(path=str(path), storage=storage)
+    # The writer imports this module's helpers: the tests directory goes first on its path.
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [os.path.dirname(__file__), *filter(None, [os.environ.get("PYTHONPATH")])])}  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, env=env
+    )
     for line in proc.stdout:  # let it write ~300 messages (~0.7 s), then kill it mid-write
         if int(line) >= 300:
             break
@@ -130,8 +138,10 @@ def test_session_refuses_an_existing_directory_and_writes_the_manifest_atomicall
     session.put(EpisodeRecord(episode=0, dir="episode_0000", steps=5))
     session.put(EpisodeRecord(episode=0, dir="episode_0000", steps=7))  # replaces
     again = Session.open(tmp_path / "s")
-    assert [(e["episode"], e["steps"]) for e in again.data["episodes"]] == [(0, 7), (1, 0)]
+    assert [(e.episode, e.steps) for e in again.manifest.episodes] == [(0, 7), (1, 0)]
     assert sorted(p.name for p in (tmp_path / "s").iterdir()) == ["manifest.json"]
+    (tmp_path / "s" / "episode_0004").mkdir()  # a bag the manifest has not noted yet
+    assert again.next_episode() == 5
 
 
 def test_repair_marks_salvaged_and_unreadable_episodes(tmp_path):
@@ -144,13 +154,15 @@ def test_repair_marks_salvaged_and_unreadable_episodes(tmp_path):
     session.episode_dir(1).mkdir()  # killed before anything reached the disk
     session.put(EpisodeRecord(episode=1, dir="episode_0001"))
     records = repair_session(tmp_path / "s", log=lambda _: None)
-    assert [r["status"] for r in records] == ["repaired", "incomplete"]
-    assert records[0]["counts"] == {"/hsr/cmd_vel": 5}
+    assert [r.status for r in records] == ["repaired", "incomplete"]
+    assert records[0].counts == {"/hsr/cmd_vel": 5}
     rows, _ = read_back(tmp_path / "s" / "episode_0000")
     assert len(rows) == 5
     assert (tmp_path / "s" / "broken" / "episode_0000").is_dir()  # the original is kept
-    manifest = Session.open(tmp_path / "s").data["episodes"]
-    assert [e["status"] for e in manifest] == ["repaired", "incomplete"]
+    manifest = read_manifest(tmp_path / "s").episodes
+    assert [e.status for e in manifest] == ["repaired", "incomplete"]
+    with pytest.raises(ManifestError, match="no such manifest"):
+        repair_session(tmp_path / "nope", log=lambda _: None)
 
 
 def test_closing_a_bag_twice_is_harmless(tmp_path):
@@ -159,3 +171,107 @@ def test_closing_a_bag_twice_is_harmless(tmp_path):
     bag.close()
     bag.close()  # the recorder's shutdown may reach a bag a callback already closed
     assert (tmp_path / "b" / "metadata.yaml").is_file()
+
+
+START, PERIOD = 2000 * 10**9 + 7, 100_000_000
+
+
+def write_unclosed(path, namespace: str, frames: int, *, done: bool, unanswered=()) -> EpisodeBag:
+    """An episode as the recorder writes it, flushed at every write, not closed (as if killed).
+
+    Observation i has an image, a status (step i; the last one done and successful when
+    `done`) and, unless it is the terminal one or in `unanswered`, a label and a command.
+    """
+    bag = EpisodeBag(path, storage="mcap", flush_period=0.0)
+    topic = {n: names.resolve(n, namespace) for n in
+             (names.IMAGE, names.SUPERVISOR_CMD, names.EXECUTED_CMD, names.EPISODE)}  # fmt: skip
+    for name, msgtype in ((names.IMAGE, "sensor_msgs/msg/Image"),
+                          (names.SUPERVISOR_CMD, TWIST), (names.EXECUTED_CMD, TWIST),
+                          (names.EPISODE, "diagnostic_msgs/msg/DiagnosticStatus")):  # fmt: skip
+        bag.add_topic(topic[name], msgtype, [LATCHED])
+
+    def put(name, ns, msg):
+        bag.write(topic[name], ns, bytes(TYPESTORE.serialize_cdr(msg, msg.__msgtype__)))
+
+    for i in range(frames):
+        ns, last = START + i * PERIOD, i == frames - 1
+        put(names.IMAGE, ns, image_msg(ns, np.zeros((2, 3, 3), np.uint8)))
+        if not (done and last) and i not in unanswered:
+            put(names.SUPERVISOR_CMD, ns, twist_msg(ns, [0.1, 0.0, 0.0]))
+            put(names.EXECUTED_CMD, ns, twist_msg(ns, [0.1, 0.0, 0.0]))
+        put(names.EPISODE, ns, status_msg(
+            {"episode": 0, "seed": 41, "step": i, "done": done and last, "success": done and last,
+             "stamp": ns, "start_stamp": START}
+        ))  # fmt: skip
+    return bag
+
+
+@pytest.mark.parametrize("namespace", ["/", "/robot2"])
+def test_repair_rebuilds_the_record_from_the_salvaged_bag(tmp_path, namespace):
+    session = Session(tmp_path / "s", storage="mcap")
+    # What the manifest says of an episode killed before its close: its first status only.
+    session.put(EpisodeRecord(episode=0, dir="episode_0000", seed=41, steps=1))
+    write_unclosed(session.episode_dir(0), namespace, 68, done=True)
+    (record,) = repair_session(tmp_path / "s", log=lambda _: None)
+    assert (record.status, record.steps, record.success, record.seed) == ("repaired", 67, True, 41)
+    image, label, executed, episode = (names.resolve(n, namespace) for n in (
+        names.IMAGE, names.SUPERVISOR_CMD, names.EXECUTED_CMD, names.EPISODE))  # fmt: skip
+    assert record.counts == {image: 68, label: 67, executed: 67, episode: 68}
+    assert not any(record.unmatched.values())  # the terminal observation needs no answer
+    assert record.sim_duration_s == pytest.approx(6.7)
+    assert read_manifest(tmp_path / "s").episodes == [record]
+    rows, _ = read_back(tmp_path / "s" / "episode_0000")
+    assert sum(t == image for t, _, _ in rows) == 68
+
+
+def test_repair_rebuilds_the_record_of_a_bag_closed_before_the_manifest_caught_up(tmp_path):
+    session = Session(tmp_path / "s", storage="mcap")
+    session.put(EpisodeRecord(episode=0, dir="episode_0000", note="first status seen at step 2"))
+    write_unclosed(session.episode_dir(0), "/", 20, done=True).close()  # killed right after
+    assert repair_session(tmp_path / "s", log=lambda _: None) == []  # nothing to salvage
+    (record,) = read_manifest(tmp_path / "s").episodes
+    assert (record.status, record.steps, record.success) == ("complete", 19, True)
+    assert record.counts["/hsr/head_camera/image_raw"] == 20
+    assert record.note == "first status seen at step 2"
+    assert not (tmp_path / "s" / "broken").exists()
+
+
+def test_repair_of_an_interrupted_namespaced_episode_counts_its_unanswered_observations(tmp_path):
+    session = Session(tmp_path / "s", storage="mcap")
+    session.put(EpisodeRecord(episode=3, dir="episode_0003"))
+    write_unclosed(session.episode_dir(3), "/robot2", 12, done=False, unanswered=(4, 11))
+    (record,) = repair_session(tmp_path / "s", log=lambda _: None)
+    assert (record.steps, record.success, record.seed) == (11, False, 41)
+    assert record.counts["/robot2/hsr/head_camera/image_raw"] == 12
+    # 4 lost its answers; 11 is the last before the kill: not terminal, so it counts too.
+    assert record.unmatched == {"images_without_label": 2, "images_without_executed": 2,
+                                "labels_without_image": 0, "executed_without_image": 0}  # fmt: skip
+
+
+def test_recorded_namespace_comes_from_the_camera_or_the_status():
+    assert recorded_namespace(["/robot2/hsr/head_camera/image_raw", "/dart/sigma"]) == "/robot2"
+    assert recorded_namespace(["/hsr/head_camera/image_raw"]) == "/"
+    assert recorded_namespace(["/r3/hsr/episode", "/r3/hsr/cmd_vel"]) == "/r3"
+    assert recorded_namespace(["/hsr/cmd_vel"]) == "/"  # neither: names as they are
+
+
+def test_resume_repairs_what_a_kill_left_open_then_numbers_on(ros_context, tmp_path):
+    from rclpy.parameter import Parameter
+
+    from dart_teleop.recorder import Recorder
+
+    session = Session(tmp_path / "s", storage="mcap")
+    session.put(EpisodeRecord(episode=0, dir="episode_0000", status="complete"))
+    session.put(EpisodeRecord(episode=1, dir="episode_0001"))  # open when the recorder died
+    write_unclosed(session.episode_dir(1), "/", 5, done=False)
+    overrides = [Parameter("data_dir", value=str(tmp_path)), Parameter("session", value="s"),
+                 Parameter("resume", value=True)]  # fmt: skip
+    recorder = Recorder(context=ros_context, parameter_overrides=overrides)
+    try:
+        assert recorder.router.episode_offset == 2  # the sim's episode 0 is recorded as 2
+        manifest = read_manifest(tmp_path / "s")
+        assert [e.status for e in manifest.episodes] == ["complete", "repaired"]
+        assert manifest.episodes[1].steps == 4 and manifest.stopped is None
+    finally:
+        recorder.destroy_node()
+    assert read_manifest(tmp_path / "s").stopped == "shut down"

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from dart_teleop.covariance import cholesky_factor, sigma_from_flat, validate_sigma
+from dart_interface.sigma import cholesky_factor, sigma_from_flat, validate_sigma
 
 GOOD = np.array([[4e-4, 1e-4, 0.0], [1e-4, 2e-4, 0.0], [0.0, 0.0, 9e-4]])
 

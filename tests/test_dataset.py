@@ -53,6 +53,32 @@ def test_samples_line_up_by_stamp_and_the_terminal_observation_is_no_error(tmp_p
 
 
 @pytest.mark.parametrize("storage", STORAGES)
+def test_a_session_recorded_in_a_namespace_reads_the_same_samples(tmp_path, storage):
+    """Recorded under `-r __ns:=/robot2`, every topic is /robot2/...: the same arrays come out."""
+    specs = [EpisodeSpec(steps=5), EpisodeSpec(steps=3, robot=True)]
+    plain = load_session(make_session(tmp_path / "a", specs, storage=storage).path)
+    moved = make_session(tmp_path / "b", specs, storage=storage, namespace="/robot2")
+    data = load_session(moved.path)
+    assert len(data) == len(plain) == 8
+    for name in ("images", "labels", "executed", "sigma", "stamps", "episode"):
+        np.testing.assert_array_equal(getattr(data, name), getattr(plain, name))
+    assert data.report.total == plain.report.total
+
+
+def test_a_bag_with_topics_of_two_namespaces_is_refused(tmp_path):
+    make_session(tmp_path / "s", [EpisodeSpec(steps=2)])
+    bag = tmp_path / "s" / "episode_0000"
+    shutil.rmtree(bag)
+    with BagWriter(bag, "mcap") as out:  # two graphs' cameras in one bag
+        for k, namespace in enumerate(("/robot1", "/robot2")):
+            out.write(f"{namespace}/hsr/head_camera/image_raw", 10 + k,
+                      image_msg(10 + k, np.zeros((4, 6, 3), np.uint8)))  # fmt: skip
+    with pytest.raises(DatasetError, match=r"episode_0000: .*several namespaces "
+                       r"\['/robot1', '/robot2'\]"):  # fmt: skip
+        load_session(tmp_path / "s")
+
+
+@pytest.mark.parametrize("storage", STORAGES)
 def test_label_offset_pairs_image_i_with_the_label_of_frame_i_plus_k(tmp_path, storage):
     specs = [EpisodeSpec(steps=9), EpisodeSpec(steps=4)]
     truth = make_session(tmp_path / "s", specs, storage=storage)

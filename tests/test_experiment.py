@@ -10,6 +10,7 @@ import pytest
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
 METHODS = ["BC", "DART (alpha=3)", "DART (alpha=6)", "Isotropic", "DAgger", "DAgger-B"]
+IDS = ["bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b"]
 
 
 def test_debug_experiment_writes_the_report(tmp_path):
@@ -33,8 +34,16 @@ def test_debug_experiment_writes_the_report(tmp_path):
     for r in results:
         assert r["demos"] == 5 and r["trials"] == 2 and 0 <= r["successes"] <= 2
         assert r["robot_loss"] > 0 and r["supervisor_loss"] > 0, (r, run.stdout[-3000:])
+    assert [r["method_id"] for r in results] == IDS
     # DAgger retrains after each of its 2 demonstrations; the others fit twice.
     assert [r["retrains"] for r in results] == [2, 2, 2, 2, 4, 2]
+    # DAgger's retrains are the trainer node's rounds, on the initial and DAgger sessions.
+    rounds = sorted((out / "ckpt" / "dagger_s0_trainer").glob("round_*/round.json"))
+    assert [p.parent.name for p in rounds] == ["round_01", "round_02"]
+    trained_on = [json.loads(p.read_text())["trained_on"] for p in rounds]
+    assert [len(t) for t in trained_on] == [4, 5]  # 3 initial + the demonstrations so far
+    assert trained_on[1][-1] == "dagger_s0/episode_0001"
+    assert not list((out / "ckpt").glob("dagger_b_s0_trainer"))  # DAgger-B: round 1 only
     # DART's noise is the relative alpha times the first round's estimate.
     dart3, dart6 = results[1], results[2]
     assert dart6["sigma"] == pytest.approx([2 * v for v in dart3["sigma"]])

@@ -5,13 +5,15 @@ import subprocess
 
 import numpy as np
 import pytest
-from dart_launch import NodeProcess, ros_args
 from geometry_msgs.msg import TwistStamped
-from injector_probe import InjectorProbe
 from stats import Z, assert_covariance, covariance_within
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from dart_teleop.interface import COMMAND_QOS, ROBOT_CMD, action_to_twist, sigma_to_msg
+from dart_bringup.launch import NodeProcess, ros_args
+from dart_bringup.probe import InjectorProbe
+from dart_interface.messages import action_to_twist, sigma_to_msg
+from dart_interface.names import ROBOT_CMD
+from dart_interface.qos import COMMAND_QOS
 
 pytestmark = pytest.mark.graph
 

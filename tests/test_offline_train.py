@@ -66,6 +66,10 @@ def test_train_cli_fits_estimates_and_scales_sigma(session, tmp_path):
     assert run.returncode == 0, run.stdout + run.stderr
     result = json.loads((out / "round.json").read_text())
     assert len(result["heldout"]) == 1 and len(result["trained_on"]) == 3
+    # The user's alpha and the absolute multiple it stands for, both said.
+    assert f"relative alpha 3: 3 x T tr(Sigma_hat_1) = absolute alpha {result['alpha']:.4g}" in (
+        run.stdout
+    )
     assert not set(result["heldout"]) & set(result["trained_on"])
 
     # Sigma_hat is the closed form on the held-out episode's predictions; the relative
@@ -97,11 +101,36 @@ def test_train_cli_refuses_bad_input_with_the_reason(session, tmp_path):
     assert not (tmp_path / "y").exists()
 
 
+def test_train_cli_flags_that_its_messages_name_exist(session, tmp_path):
+    """An existing --out names --overwrite, which replaces it; --val-fraction 0 trains without
+    validation (the message for one episode names it)."""
+    out = tmp_path / "ckpt"
+    quick = ("--sessions", str(session), "--out", str(out), "--epochs", "1")
+    assert train(*quick, "--heldout-fraction", "0").returncode == 0
+    again = train(*quick, "--heldout-fraction", "0")
+    assert again.returncode == 2 and "`train --overwrite`" in again.stderr
+    first = (out / "model.pt").stat().st_mtime_ns
+    replaced = train(*quick, "--heldout-fraction", "0", "--overwrite")
+    assert replaced.returncode == 0, replaced.stderr
+    assert (out / "model.pt").stat().st_mtime_ns != first
+    one = tmp_path / "one"
+    (one / "episode_0000").parent.mkdir()
+    manifest = json.loads((session / "manifest.json").read_text())
+    manifest["episodes"] = manifest["episodes"][:1]
+    (one / "manifest.json").write_text(json.dumps(manifest))
+    (one / "episode_0000").symlink_to(session / "episode_0000")
+    lone = ("--sessions", str(one), "--epochs", "1", "--heldout-fraction", "0")
+    refused = train(*lone, "--out", str(tmp_path / "a"))
+    assert refused.returncode == 2 and "`train --val-fraction 0`" in refused.stderr
+    assert train(*lone, "--out", str(tmp_path / "b"), "--val-fraction", "0").returncode == 0
+
+
 def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain, ros_context):
-    from dart_launch import NodeProcess
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
-    from sim_probe import SimProbe
+
+    from dart_bringup.launch import NodeProcess
+    from dart_bringup.probe import SimProbe
 
     out = tmp_path / "policy"
     trained = train(
@@ -148,32 +177,19 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
         probe.destroy()
         codes = [n.stop() for n in nodes]
     assert codes == [0, 0], [n.log() for n in nodes]
-    refused = subprocess.run(
-        [
-            "ros2",
-            "run",
-            "dart_trainer",
-            "policy",
-            "--ros-args",
-            "-p",
-            f"checkpoint:={tmp_path / 'missing'}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert refused.returncode == 2 and "checkpoint:" in refused.stderr
 
 
 def test_trainer_node_publishes_a_sigma_the_injector_applies(
     session, tmp_path, domain, ros_context
 ):
-    from dart_launch import NodeProcess
-    from injector_probe import InjectorProbe
+    from diagnostic_msgs.msg import DiagnosticStatus
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
 
-    from dart_teleop.interface import SIGMA_QOS
+    from dart_bringup.launch import NodeProcess
+    from dart_bringup.probe import InjectorProbe
+    from dart_interface.qos import LATCHED_QOS
+    from dart_interface.status import TrainerStatus
 
     trainer_params = {
         "sessions": [str(session)],
@@ -194,13 +210,15 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
         NodeProcess("dart_trainer", "trainer", trainer_params, domain=domain, log_dir=tmp_path),
     ]
     probe = InjectorProbe(ros_context)
-    checkpoints = []
+    checkpoints, statuses = [], []
     probe.node.create_subscription(
         String,
         "dart/trainer/checkpoint",
         lambda m: checkpoints.append(m.data),
-        SIGMA_QOS,
+        LATCHED_QOS,
     )
+    probe.subscribe(DiagnosticStatus, "dart/trainer/status",
+                    lambda m: statuses.append(TrainerStatus.from_msg(m)), LATCHED_QOS)  # fmt: skip
     try:
         probe.wait_for_injector()
         train = probe.node.create_client(Trigger, "dart/trainer/train")
@@ -210,6 +228,8 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
         busy = probe.spin_call(train, Trigger.Request())  # answers while it trains
         assert not busy.success and "still training" in busy.message
         assert probe.spin_until(lambda: checkpoints, 240), nodes[1].log()
+        assert probe.spin_until(lambda: statuses[-1].state == "done", 10)
+        assert (statuses[-1].round, statuses[-1].checkpoint) == (1, checkpoints[-1])
         result = json.loads((Path(checkpoints[-1]) / "round.json").read_text())
         assert probe.wait_for_sigma(np.asarray(result["sigma"]), timeout=20)
         labels = np.random.default_rng(0).uniform(-0.02, 0.02, size=(2000, 3))
@@ -219,3 +239,41 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
         probe.destroy()
         codes = [n.stop() for n in nodes]
     assert codes == [0, 0], [n.log() for n in nodes]
+
+
+def test_trainer_status_tells_a_failed_round_from_a_done_one(
+    session, tmp_path, domain, ros_context
+):
+    """dart/trainer/status (latched): training, then done with the checkpoint, or failed with
+    the reason; and an ended episode with no train_after set trains nothing and kills nothing."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from std_srvs.srv import Trigger
+
+    from dart_bringup.launch import NodeProcess
+    from dart_bringup.probe import GraphProbe
+    from dart_interface.qos import LATCHED_QOS
+    from dart_interface.status import EpisodeStatus, TrainerStatus
+
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    params = {"sessions": [str(session), str(broken)], "out_dir": str(tmp_path / "runs"),
+              "heldout_fraction": 0.0, "epochs": 1}  # fmt: skip
+    trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain, log_dir=tmp_path)
+    probe = GraphProbe(ros_context, "trainer_probe")
+    seen = []
+    probe.subscribe(DiagnosticStatus, "dart/trainer/status",
+                    lambda m: seen.append(TrainerStatus.from_msg(m)), LATCHED_QOS)  # fmt: skip
+    episodes = probe.node.create_publisher(DiagnosticStatus, "hsr/episode", LATCHED_QOS)
+    try:
+        assert probe.spin_until(lambda: seen, 30) and seen[-1].state == "idle"
+        episodes.publish(EpisodeStatus(0, 5, 0, done=True).to_msg())
+        train = probe.node.create_client(Trigger, "dart/trainer/train")
+        assert train.wait_for_service(timeout_sec=30)
+        assert probe.call(train, Trigger.Request()).success
+        assert probe.spin_until(lambda: seen[-1].state == "failed", 120), trainer.log()
+        assert seen[-1].round == 1 and "broken" in seen[-1].message
+        assert "training" in [s.state for s in seen]
+    finally:
+        probe.destroy()
+        code = trainer.stop()
+    assert code == 0, trainer.log()

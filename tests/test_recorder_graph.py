@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from dart_launch import NodeProcess, ros_args
 from rosbags.highlevel import AnyReader
-from sim_probe import SimProbe
 from stats import assert_covariance
 from std_srvs.srv import SetBool, Trigger
 
+from dart_bringup.launch import NodeProcess, ros_args
+from dart_bringup.probe import SimProbe
 from dart_teleop.bag import TYPESTORE
 
 pytestmark = pytest.mark.graph
@@ -39,9 +39,9 @@ def action(msg) -> np.ndarray:
     return np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z])
 
 
-def run_recorder(params: dict) -> subprocess.CompletedProcess:
-    command = ["ros2", "run", "dart_teleop", "recorder", *ros_args(params)]
-    return subprocess.run(command, capture_output=True, text=True, timeout=60)
+def run_recorder(params: dict, *args: str, cwd=None) -> subprocess.CompletedProcess:
+    command = ["ros2", "run", "dart_teleop", "recorder", *args, *ros_args(params)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=60, cwd=cwd)
 
 
 def recording_graph(recorder: dict, sim: dict, *, domain, log_dir) -> list[NodeProcess]:
@@ -82,7 +82,7 @@ def test_gaussian_session_through_the_launcher(tmp_path):
         timeout=400,
     )
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "episode 3 of 3" in run.stdout and "summary: 3 episodes recorded" in run.stdout
+    assert "episode 3 of 3" in run.stdout and "the recorder closed 3 episodes" in run.stdout
     manifest = json.loads((session / "manifest.json").read_text())
     assert [e["status"] for e in manifest["episodes"]] == ["complete"] * 3
     assert [e["seed"] for e in manifest["episodes"]] == [20, 21, 22]
@@ -162,6 +162,20 @@ def test_pause_discard_and_refusals(domain, ros_context, tmp_path):
     (data / "taken").mkdir(parents=True)
     refused = run_recorder({"data_dir": str(data), "session": "taken"})
     assert refused.returncode == 2 and "exists already; not overwriting" in refused.stderr
+    assert "pass -p resume:=true to continue it, or choose another session" in refused.stderr
+    refused = run_recorder({"data_dir": str(data), "session": "taken", "resume": True})
+    assert refused.returncode == 2 and "resume: " in refused.stderr
+    assert "taken/manifest.json: no such manifest" in refused.stderr
+    refused = run_recorder({"data_dir": str(data), "session": "nope", "resume": True})
+    assert refused.returncode == 2 and "resume: no session" in refused.stderr
+    assert not (data / "nope").exists()
+    helped = run_recorder({}, "--help", cwd=tmp_path / "data" / "taken")
+    assert (
+        helped.returncode == 0
+        and "resume" in helped.stdout
+        and "usage: recorder" in (helped.stdout)
+    )
+    assert list((data / "taken").iterdir()) == []  # --help starts no session
     full = run_recorder({"data_dir": str(data), "session": "x", "min_free_mb": 10**9})
     assert full.returncode == 2 and "below min_free_mb=1000000000" in full.stderr
     assert not (data / "x").exists()
@@ -290,3 +304,39 @@ def test_recorder_status_counts_the_publishers_it_is_matched_with(domain, ros_co
     finally:
         probe.destroy()
         assert recorder.stop() == 0, recorder.log()
+
+
+def test_a_resumed_session_numbers_its_episodes_on(domain, ros_context, tmp_path):
+    data = tmp_path / "data"
+    manifest = data / "s" / "manifest.json"
+    for run in range(2):  # record one episode, stop everything, resume and record one more
+        recorder = {"data_dir": str(data), "session": "s", "resume": run > 0}
+        sim = {"seed": 70 + run, "horizon": 6}
+        (tmp_path / f"{run}").mkdir()
+        nodes = recording_graph(recorder, sim, domain=domain, log_dir=tmp_path / f"{run}")
+        probe = SimProbe(ros_context)
+        try:
+            drive = probe.drive_recording()
+            probe.reset()
+            probe.feed_labels(drive, steps=6)
+            probe.wait_done(0)  # the sim numbers its episodes from 0 in either run
+            assert probe.spin_until(
+                lambda n=run: (
+                    [e["status"] for e in json.loads(manifest.read_text())["episodes"]]
+                    == ["complete"] * (n + 1)
+                ),
+                20,
+            ), [node.log() for node in nodes]
+        finally:
+            probe.destroy()
+            codes = [node.stop() for node in nodes]
+        assert codes == [0, 0, 0], [node.log() for node in nodes]
+    assert "resuming" in (tmp_path / "1" / "recorder.log").read_text()
+    episodes = json.loads(manifest.read_text())["episodes"]
+    assert [(e["episode"], e["dir"], e["seed"]) for e in episodes] == [
+        (0, "episode_0000", 70), (1, "episode_0001", 71)
+    ]  # fmt: skip
+    for entry in episodes:
+        bag = read_episode(data / "s" / entry["dir"])
+        assert {t: len(m) for t, m in bag.items()} == entry["counts"]
+        assert len(bag["/hsr/head_camera/image_raw"]) == entry["steps"] + 1 == 7

@@ -1,4 +1,5 @@
-"""`ros2 run dart_trainer replay` as a separate process, heard by a plain subscriber over DDS."""
+"""`ros2 run dart_trainer replay` (the same as dart_teleop's) as a separate process, heard by a
+plain subscriber over DDS."""
 
 import re
 import subprocess
@@ -7,7 +8,6 @@ import time
 import pytest
 import rclpy
 from bagmaker import IMAGE, LABEL, SIGMA, SIGMA_A, SIGMA_B, make_replay_bag, qos
-from dart_launch import NodeProcess, ros_args, spin_until
 from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -15,7 +15,9 @@ from rosbags.interfaces import QosHistory
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
-from dart_trainer.replay import qos_from_bag
+from dart_bringup.launch import NodeProcess, ros_args, spin_until
+from dart_teleop.cdr import qos_from_bag
+from dart_teleop.replay import relative
 
 pytestmark = pytest.mark.graph
 
@@ -142,6 +144,62 @@ def test_ctrl_c_stops_a_replay_cleanly(domain, probe, bag, tmp_path):
     assert len(probe.twists) < 50
 
 
+def run_replay(params, *, domain, log_dir) -> NodeProcess:
+    """A replay process run to its end (the caller spins its probe meanwhile)."""
+    log_dir.mkdir(parents=True, exist_ok=True)
+    return NodeProcess("dart_teleop", "replay", params, domain=domain, log_dir=log_dir)
+
+
+def test_a_subscriber_listening_before_the_replay_gets_every_message_each_time(
+    domain, probe, tmp_path
+):
+    path = tmp_path / "episode_0000"
+    written = make_replay_bag(path, twists=100, images=42)
+    images = [stamp_ns(m.header) for _, m in written[IMAGE]]
+    for run in range(3):  # the first publishes raced DDS matching in 6 of 11 runs before
+        probe.images.clear()
+        probe.twists.clear()
+        # README's command: the bag and nothing else.
+        with run_replay({"bag": str(path)}, domain=domain, log_dir=tmp_path / f"{run}") as node:
+            assert probe.spin_until(lambda n=node: not n.alive(), 60), node.log()
+            probe.spin_until(lambda: False, 0.2)  # anything still in flight
+        assert node.returncode == 0, node.log()
+        assert [stamp for stamp, *_ in probe.images] == images, (run, node.log())
+        assert probe.twists == expected_twists(written), (run, node.log())
+        sent = f"{SIGMA} 2, {LABEL} 100, {IMAGE} 42"  # per topic, as the replay counted them
+        assert "done: published 144 messages in" in node.log() and sent in node.log()
+
+
+def test_unmatched_subscribers_are_named_and_wait_for_subscribers_times_out(
+    domain, probe, bag, tmp_path
+):
+    path, written = bag
+    # A subscriber whose QoS cannot match the recorded one (volatile): the graph shows it,
+    # the replay's publisher never matches it.
+    probe.node.create_subscription(Image, IMAGE.lstrip("/"), lambda m: None, LATCHED)
+    params = {"bag": str(path), "topics": [IMAGE], "match_timeout": 1.0, "start_delay": 0.0}
+    with run_replay(params, domain=domain, log_dir=tmp_path / "a") as node:
+        assert probe.spin_until(lambda: not node.alive(), 60), node.log()
+    assert node.returncode == 0, node.log()
+    assert f"after match_timeout=1.0 s, going on: {IMAGE}: 1 matched of 2 subscribers" in (
+        node.log()
+    )
+    assert len(probe.images) == len(written[IMAGE])  # the probe's own one got every image
+    params |= {"topics": [], "wait_for_subscribers": 3}
+    with run_replay(params, domain=domain, log_dir=tmp_path / "b") as node:
+        assert probe.spin_until(lambda: not node.alive(), 60), node.log()
+    assert node.returncode == 2, node.log()
+    assert "fewer than wait_for_subscribers=3 subscribers are matched on" in node.log()
+    assert "done: published" not in node.log()
+
+
+def test_help_starts_nothing(tmp_path):
+    run = subprocess.run(["ros2", "run", "dart_trainer", "replay", "--help"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert run.returncode == 0 and "usage: replay" in run.stdout and "match_timeout" in run.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_bad_parameters_exit_2_with_the_reason(bag, tmp_path):
     path, _ = bag
     (tmp_path / "session" / "episode_0000").mkdir(parents=True)
@@ -182,3 +240,10 @@ def test_recorded_qos_becomes_the_publishers_qos():
     mixed = qos_from_bag([qos(5, latched=True), qos(20, best_effort=True)])
     assert profile(mixed) == (keep_last, 20, ReliabilityPolicy.BEST_EFFORT, volatile)
     assert profile(qos_from_bag([])) == (keep_last, 10, reliable, volatile)
+
+
+def test_recorded_names_are_published_relative_to_the_recorded_namespace():
+    assert relative("/robot2/hsr/cmd_vel", "/robot2") == "hsr/cmd_vel"
+    assert relative("/hsr/cmd_vel", "/") == "hsr/cmd_vel"
+    assert relative("/clock", "/") == "/clock"  # absolute in every namespace
+    assert relative("/other/topic", "/robot2") == "/other/topic"  # outside the graph: as is

@@ -1,9 +1,13 @@
-"""The in-process screen (launch_scripts/screen.py) runs the protocol and writes its numbers."""
+"""The in-process screen (ros2 run dart_bringup screen) runs the protocol and writes its
+numbers, with the experiment's methods and start seeds."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -13,21 +17,30 @@ def test_screen_runs_bc_and_dart_and_writes_json(tmp_path):
     run = subprocess.run(
         [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--n0", "3", "--n1", "2",
          "--evaluations", "2", "--epochs", "1", "--horizon", "20", "--image-size", "64",
-         "--methods", "bc", "dart3", "--out", str(out)],
+         "--methods", "bc", "dart3", "--seeds", "0", "--out", str(out)],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr[-3000:]
-    (result,) = json.loads(out.read_text())["runs"]
+    written = json.loads(out.read_text())
+    (result,) = written["runs"]
     assert set(result["methods"]) == {"bc", "dart3"}
+    assert written["profile"]["demos_initial"] == 3 and written["profile"]["seeds"] == [0]
     for numbers in result["methods"].values():
         assert 0 <= numbers["successes"] <= 2 and 0 <= numbers["supervisor_successes"] <= 2
         assert numbers["robot_loss"] > 0
-    assert "bc" in run.stdout and "95% interval" in run.stdout
+    assert "DART (alpha=3)" in run.stdout and "95% interval" in run.stdout
 
 
-def test_screen_refuses_an_unknown_method():
+@pytest.mark.parametrize(
+    ("methods", "message"),
+    [
+        (["dagger"], r"methods \['dagger'\] need the policy in the loop"),
+        (["dart9"], r"methods: unknown method 'dart9'; known: \['bc', 'dart3'"),
+    ],
+)
+def test_screen_refuses_a_method_it_cannot_run(methods, message):
     run = subprocess.run(
-        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--methods", "dagger"],
+        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--methods", *methods],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    assert run.returncode == 2 and "method must be bc, dart<multiple> or iso<std>" in run.stderr
+    assert run.returncode == 2 and re.search(message, run.stderr), run.stderr

@@ -4,9 +4,10 @@ import itertools
 
 import numpy as np
 import pytest
-from dart_launch import NodeProcess
 from geometry_msgs.msg import TwistStamped
-from sim_probe import SimProbe
+
+from dart_bringup.launch import NodeProcess
+from dart_bringup.probe import SimProbe
 
 pytestmark = pytest.mark.graph
 

@@ -4,11 +4,11 @@ import re
 import subprocess
 
 import pytest
-from dart_launch import ros_args
 from geometry_msgs.msg import TwistStamped
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
+from dart_bringup.launch import ros_args
 from hsr_sim.sim_node import Sim
 
 
@@ -73,7 +73,7 @@ def test_horizon_change_applies_and_ends_the_episode(sim):
 def test_structural_parameters_are_refused_while_running(sim, name, value):
     result = sim.set_parameters([Parameter(name, value=value)])[0]
     assert not result.successful
-    assert f"{name} is fixed while the sim runs; restart the sim" in result.reason
+    assert f"read-only parameter: {name}" in result.reason
 
 
 def test_camera_info_matches_the_image(sim):

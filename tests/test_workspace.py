@@ -12,18 +12,23 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("dart_teleop", "dart_trainer", "hsr_sim")
+PACKAGES = ("dart_interface", "dart_teleop", "dart_trainer", "hsr_sim", "dart_bringup")
 INSTALL = ROOT / "ros2_ws" / "install"
 
 
 def console_scripts(package: str) -> dict[str, str]:
-    """name -> module:function from the package's setup.py, read without running it."""
+    """name -> module:function of the package's console scripts, read from setup.py without
+    running it (other entry-point groups, such as the supervisor registry, are left out)."""
     tree = ast.parse((ROOT / "src" / package / "setup.py").read_text())
     scripts = {}
     for node in ast.walk(tree):
-        if isinstance(node, ast.Constant) and isinstance(node.value, str) and " = " in node.value:
-            name, target = (s.strip() for s in node.value.split("="))
-            scripts[name] = target
+        if not isinstance(node, ast.Dict):
+            continue
+        for key, value in zip(node.keys, node.values, strict=True):
+            if isinstance(key, ast.Constant) and key.value == "console_scripts":
+                for item in value.elts:
+                    name, target = (s.strip() for s in item.value.split("="))
+                    scripts[name] = target
     return scripts
 
 
@@ -49,7 +54,8 @@ def test_every_registered_executable_is_installed_where_ros2_run_looks(package):
         exe = INSTALL / package / "lib" / package / name
         assert exe.is_file() and os.access(exe, os.X_OK), exe
         module, function = target.split(":")
-        path = ROOT / "src" / package / (module.replace(".", "/") + ".py")
+        owner = module.split(".")[0]  # replay lives in dart_teleop's bag layer
+        path = ROOT / "src" / owner / (module.replace(".", "/") + ".py")
         assert re.search(rf"^def {function}\(", path.read_text(), re.M), target
 
 
@@ -122,7 +128,7 @@ def test_second_setup_does_nothing_but_check():
 
 @pytest.mark.parametrize(("code", "kept"), [(0, False), (3, True)])
 def test_a_process_without_log_dir_keeps_its_log_only_when_it_fails(code, kept):
-    from dart_launch import Process
+    from dart_bringup.launch import Process
 
     command = [sys.executable, "-c", f"print('hello'); raise SystemExit({code})"]
     with Process(command, name="probe", domain=0) as process:
@@ -134,7 +140,7 @@ def test_a_process_without_log_dir_keeps_its_log_only_when_it_fails(code, kept):
 
 
 def test_a_process_left_by_an_exception_keeps_its_log():
-    from dart_launch import Process
+    from dart_bringup.launch import Process
 
     with (
         pytest.raises(RuntimeError),

@@ -7,11 +7,11 @@
   <maintainer email="maintainers@dart-teleop.dev">DART teleop maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>dart_interface</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>hsr_sim</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>

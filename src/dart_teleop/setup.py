@@ -21,6 +21,7 @@ setup(
             "injector = dart_teleop.injector:main",
             "teleop = dart_teleop.teleop:main",
             "recorder = dart_teleop.recorder:main",
+            "replay = dart_teleop.replay:main",
         ],
     },
 )

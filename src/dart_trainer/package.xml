@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>dart_teleop</exec_depend>
+  <exec_depend>dart_interface</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>

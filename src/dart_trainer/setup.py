@@ -18,7 +18,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "replay = dart_trainer.replay:main",
+            "replay = dart_teleop.replay:main",  # the bag layer lives in dart_teleop
             "train = dart_trainer.offline:main",
             "policy = dart_trainer.policy:main",
             "trainer = dart_trainer.trainer:main",

@@ -21,5 +21,7 @@ setup(
             "sim = hsr_sim.sim_node:main",
             "snapshot = hsr_sim.snapshot:main",
         ],
+        # The teleop's supervisor registry (dart_interface.supervisors).
+        "dart_interface.supervisors": ["algorithmic = hsr_sim.supervisor:ExpertSource"],
     },
 )

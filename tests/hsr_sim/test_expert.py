@@ -1,17 +1,12 @@
 """The algorithmic supervisor: succeeds under noise, recovers, is a function of the state."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from hsr_sim import blind
 from hsr_sim import model as world
 from hsr_sim.env import HsrClutterEnv
 from hsr_sim.expert import Expert, rollout
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-import blind_baselines
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +89,7 @@ def test_searching_the_wrong_bay_blind_never_succeeds(env):
     goal stands in the right one: the divider keeps the hand out and blocks the corridor."""
     right_bay = [seed for seed in range(500, 520) if env.reset(seed).object_poses[0, 1] < 0]
     assert len(right_bay) >= 4
-    search_left = blind_baselines.bay(+1)  # the benchmark's own policy
+    search_left = blind.bay(+1)  # the blind baselines' own policy
     for seed in right_bay[:4]:
         env.reset(seed)
         for t in range(env.horizon):

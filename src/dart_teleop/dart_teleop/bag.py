@@ -4,7 +4,9 @@ rosbags writes rosbag2 version 9 but makes a bag whole only at close: metadata.y
 mcap summary and footer, and the one sqlite3 transaction. `EpisodeBag.flush()` (called every
 `flush_period`) closes the pending mcap chunk and hands it to the OS, or commits sqlite3, so a
 SIGKILL loses at most one period. `salvage()` reads back whatever reached the disk of a bag
-that was never closed and writes it as a new, whole bag.
+that was never closed and writes it as a new, whole bag; `summarize()` tells the same of a
+whole bag. `recorded_namespace()` tells the namespace a bag's graph ran in from its resolved
+topic names.
 """
 
 import struct
@@ -14,21 +16,48 @@ from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
 
+from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Qos
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.storage_mcap import McapWriter, get_qos
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.typesys import Stores, get_typestore
 
+from dart_interface import names
+
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-__all__ = ["STORAGES", "TYPESTORE", "EpisodeBag", "SalvageError", "salvage"]
+__all__ = [
+    "STORAGES",
+    "TYPESTORE",
+    "EpisodeBag",
+    "SalvageError",
+    "Salvaged",
+    "recorded_namespace",
+    "salvage",
+    "summarize",
+]
 
 
 class SalvageError(Exception):
     """Nothing readable could be recovered from a bag."""
+
+
+def recorded_namespace(topics) -> str:
+    """The namespace of the graph a bag's resolved `topics` came from (`/robot2`, or `/`).
+
+    Found from the head camera's topic, else the episode status's; `/` when neither is there
+    (or several namespaces hold them): such a bag's names are taken as they are.
+    """
+    topics = list(topics)
+    for anchor in (names.IMAGE, names.EPISODE):
+        try:
+            return names.namespace_of(topics, anchor)
+        except ValueError:
+            continue
+    return "/"
 
 
 class EpisodeBag:
@@ -84,6 +113,7 @@ class EpisodeBag:
 class Salvaged:
     counts: dict  # topic -> messages recovered
     log_times: dict  # topic -> set of their log times (ns)
+    latest: dict  # topic -> serialized message with the latest log time
     lost_bytes: int  # bytes at the end of the storage file that could not be read (mcap)
 
 
@@ -105,13 +135,28 @@ def salvage(broken: Path, out: Path) -> Salvaged:
     for key, (topic, msgtype, msgdef, qos) in channels.items():
         if any(m[0] == key for m in messages):
             bag.add_topic(topic, msgtype, qos, *(msgdef or (None, None)))
-    log_times = {}
-    for key, timestamp, data in messages:
-        topic = channels[key][0]
-        bag.write(topic, timestamp, data)
-        log_times.setdefault(topic, set()).add(timestamp)
+    rows = [(channels[key][0], timestamp, data) for key, timestamp, data in messages]
+    for row in rows:
+        bag.write(*row)
     bag.close()
-    return Salvaged(dict(bag.counts), log_times, lost)
+    return _summary(rows, lost)
+
+
+def summarize(path: Path) -> Salvaged:
+    """What a whole (closed) bag holds, as salvage() reports it; rosbags' error if unreadable."""
+    with AnyReader([Path(path)], default_typestore=TYPESTORE) as reader:
+        return _summary((c.topic, t, bytes(d)) for c, t, d in reader.messages())
+
+
+def _summary(rows, lost_bytes: int = 0) -> Salvaged:
+    """Counts, log times and latest message per topic of (topic, log time, data) rows."""
+    counts, log_times, latest = Counter(), {}, {}
+    for topic, timestamp, data in rows:
+        counts[topic] += 1
+        log_times.setdefault(topic, set()).add(timestamp)
+        if timestamp >= latest.get(topic, (timestamp, b""))[0]:
+            latest[topic] = (timestamp, data)
+    return Salvaged(dict(counts), log_times, {t: d for t, (_, d) in latest.items()}, lost_bytes)
 
 
 def _read_sqlite3(path: Path):

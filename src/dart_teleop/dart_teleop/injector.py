@@ -15,9 +15,6 @@ import time
 import numpy as np
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
@@ -25,90 +22,38 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
-from dart_teleop import interface
-from dart_teleop.covariance import ACTION_DIM, sigma_from_flat
-from dart_teleop.interface import action_to_twist, sigma_from_msg, twist_to_action
-from dart_teleop.node_main import run_node
+from dart_interface import names, qos
+from dart_interface.actions import ACTION_DIM, MAX_ANGULAR, MAX_LINEAR, limits
+from dart_interface.messages import action_to_twist, sigma_from_msg, stamp_key, twist_to_action
+from dart_interface.node_main import run_node
+from dart_interface.params import ParamSpec, declare_parameters
+from dart_interface.sigma import sigma_from_flat
 from dart_teleop.noise import NOISE_MODES, NoiseConfig, make_noise_model
 
 PENDING_LIMIT = 200  # labels (dagger) or robot commands kept while waiting for their partner
 
 
-def _range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
-PARAMETERS = {
-    # name: (default, descriptor)
-    "mode": (
-        "none",
-        ParameterDescriptor(
-            description="noise model applied to the supervisor's label",
-            additional_constraints=f"one of: {', '.join(sorted(NOISE_MODES))}",
-        ),
-    ),
-    "sigma": (
-        [0.0] * ACTION_DIM**2,
-        ParameterDescriptor(
-            description="noise covariance over [vx, vy, wz], 9 doubles row-major",
-            additional_constraints="finite, symmetric, positive semi-definite",
-        ),
-    ),
-    "epsilon": (
-        0.1,
-        ParameterDescriptor(
-            description="epsilon_greedy: probability of a random other discrete action",
-            floating_point_range=_range(0.0, 1.0),
-        ),
-    ),
-    "beta": (
-        0.5,
-        ParameterDescriptor(
-            description="dagger: probability of executing the supervisor, else the robot",
-            floating_point_range=_range(0.0, 1.0),
-        ),
-    ),
-    "seed": (
-        -1,
-        ParameterDescriptor(
-            description="noise seed; -1 draws one from the OS. Setting it reseeds.",
-            integer_range=[IntegerRange(from_value=-1, to_value=2**31 - 1, step=1)],
-        ),
-    ),
-    "max_linear": (
-        0.2,
-        ParameterDescriptor(
-            description="actuator limit on |vx| and |vy| in m/s; commands are clipped to it",
-            floating_point_range=_range(1e-3, 2.0),
-        ),
-    ),
-    "max_angular": (
-        0.2,
-        ParameterDescriptor(
-            description="actuator limit on |wz| in rad/s; commands are clipped to it",
-            floating_point_range=_range(1e-3, 3.0),
-        ),
-    ),
-    "noise_on_zero_label": (
-        False,
-        ParameterDescriptor(
-            description="perturb an all-zero label too (false: a hands-off supervisor "
-            "stops the robot, as in the authors' HSR code)"
-        ),
-    ),
-    "robot_timeout": (
-        0.5,
-        ParameterDescriptor(
-            description="dagger: seconds to wait for the robot's command of a label before "
-            "executing the supervisor instead",
-            floating_point_range=_range(0.0, 10.0),
-        ),
-    ),
-}
-
-
-def _stamp_key(header) -> tuple[int, int]:
-    return header.stamp.sec, header.stamp.nanosec
+PARAMS = (
+    ParamSpec("mode", "none", "noise model applied to the supervisor's label",
+              choices=tuple(sorted(NOISE_MODES))),
+    ParamSpec("sigma", [0.0] * ACTION_DIM**2, "noise covariance over [vx, vy, wz], 9 doubles "
+              "row-major: finite, symmetric, positive semi-definite"),
+    ParamSpec("epsilon", 0.1, "epsilon_greedy: probability of a random other discrete action",
+              low=0.0, high=1.0),
+    ParamSpec("beta", 0.5, "dagger: probability of executing the supervisor, else the robot",
+              low=0.0, high=1.0),
+    ParamSpec("seed", -1, "noise seed; -1 draws one from the OS. Setting it reseeds.",
+              low=-1, high=2**31 - 1),
+    ParamSpec("max_linear", MAX_LINEAR, "actuator limit on |vx| and |vy| in m/s; commands are "
+              "clipped to it", low=1e-3, high=2.0),
+    ParamSpec("max_angular", MAX_ANGULAR, "actuator limit on |wz| in rad/s; commands are "
+              "clipped to it", low=1e-3, high=3.0),
+    ParamSpec("noise_on_zero_label", False, "perturb an all-zero label too (false: a hands-off "
+              "supervisor stops the robot, as in the authors' HSR code)"),
+    ParamSpec("robot_timeout", 0.5, "dagger: seconds to wait for the robot's command of a "
+              "label before executing the supervisor instead", low=0.0, high=10.0),
+)  # fmt: skip
+NAMES = tuple(spec.name for spec in PARAMS)
 
 
 class Injector(Node):
@@ -120,21 +65,17 @@ class Injector(Node):
         self._robot_cmds = {}  # dagger: stamp -> the robot's action
         self._robot_sub = None
         self._timeout_timer = None
-        for name, (default, descriptor) in PARAMETERS.items():
-            descriptor.name = name
-            self.declare_parameter(name, default, descriptor)
+        declare_parameters(self, PARAMS)
         self._apply(self._config({}), reseed=True)  # ValueError: bad start-up parameters
         self.add_on_set_parameters_callback(self.validate_callback)
         self.add_post_set_parameters_callback(self.apply_callback)
 
-        self._pub = self.create_publisher(
-            TwistStamped, interface.EXECUTED_CMD, interface.COMMAND_QOS
+        self._pub = self.create_publisher(TwistStamped, names.EXECUTED_CMD, qos.COMMAND_QOS)
+        self.create_subscription(
+            TwistStamped, names.SUPERVISOR_CMD, self.label_callback, qos.COMMAND_QOS
         )
         self.create_subscription(
-            TwistStamped, interface.SUPERVISOR_CMD, self.label_callback, interface.COMMAND_QOS
-        )
-        self.create_subscription(
-            Float64MultiArray, interface.SIGMA, self.sigma_callback, interface.SIGMA_QOS
+            Float64MultiArray, names.SIGMA, self.sigma_callback, qos.LATCHED_QOS
         )
         config = self.model.config
         self.get_logger().info(
@@ -145,14 +86,14 @@ class Injector(Node):
     # --- parameters -------------------------------------------------------------------
     def _config(self, overrides: dict) -> NoiseConfig:
         """The noise config of the current parameters with `overrides`; ValueError if invalid."""
-        value = {name: self.get_parameter(name).value for name in PARAMETERS}
+        value = {name: self.get_parameter(name).value for name in NAMES}
         value.update(overrides)
         return NoiseConfig(
             mode=value["mode"],
             sigma=sigma_from_flat(value["sigma"]),
             epsilon=value["epsilon"],
             beta=value["beta"],
-            limits=np.array([value["max_linear"], value["max_linear"], value["max_angular"]]),
+            limits=limits(value["max_linear"], value["max_angular"]),
         )
 
     def validate_callback(self, params: list[Parameter]) -> SetParametersResult:
@@ -180,7 +121,7 @@ class Injector(Node):
         """Subscribe to the robot's command only while the mode needs it (dagger)."""
         if wanted and self._robot_sub is None:
             self._robot_sub = self.create_subscription(
-                TwistStamped, interface.ROBOT_CMD, self.robot_callback, interface.COMMAND_QOS
+                TwistStamped, names.ROBOT_CMD, self.robot_callback, qos.COMMAND_QOS
             )
             # Wall clock: in lockstep, sim time stands still while the sim waits for us.
             self._timeout_timer = self.create_timer(
@@ -200,12 +141,12 @@ class Injector(Node):
         try:
             flat = sigma_from_msg(msg).ravel().tolist()
         except ValueError as err:
-            self.get_logger().error(f"refused Sigma on {interface.SIGMA}: {err}; previous kept")
+            self.get_logger().error(f"refused Sigma on {names.SIGMA}: {err}; previous kept")
             return
         result = self.set_parameters([Parameter("sigma", Parameter.Type.DOUBLE_ARRAY, flat)])[0]
         if not result.successful:
             self.get_logger().error(
-                f"refused Sigma on {interface.SIGMA}: {result.reason}; previous kept"
+                f"refused Sigma on {names.SIGMA}: {result.reason}; previous kept"
             )
 
     def label_callback(self, msg: TwistStamped) -> None:
@@ -222,7 +163,7 @@ class Injector(Node):
         if not self.model.needs_robot:
             self._execute(msg, self._action(label))
             return
-        key = _stamp_key(msg.header)
+        key = stamp_key(msg.header)
         robot = self._robot_cmds.pop(key, None)
         if robot is not None:
             self._execute(msg, self._action(label, robot))
@@ -234,11 +175,11 @@ class Injector(Node):
         robot = twist_to_action(msg.twist)
         if not np.all(np.isfinite(robot)):
             self.get_logger().error(
-                f"robot command on {interface.ROBOT_CMD} is not finite ({robot.tolist()}): ignored",
+                f"robot command on {names.ROBOT_CMD} is not finite ({robot.tolist()}): ignored",
                 throttle_duration_sec=1.0,
             )
             return
-        key = _stamp_key(msg.header)
+        key = stamp_key(msg.header)
         pending = self._pending_labels.pop(key, None)
         if pending is None:
             self._robot_cmds[key] = robot
@@ -281,7 +222,7 @@ def _trim(pending: dict) -> None:
 
 
 def main(args=None):
-    return run_node(Injector, "injector", args)
+    return run_node(Injector, "injector", args, params=PARAMS, doc=__doc__)
 
 
 if __name__ == "__main__":

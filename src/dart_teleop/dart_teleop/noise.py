@@ -20,7 +20,9 @@ from itertools import product
 
 import numpy as np
 
-from dart_teleop.covariance import ACTION_DIM, cholesky_factor, validate_sigma
+from dart_interface.actions import ACTION_DIM
+from dart_interface.actions import limits as contract_limits
+from dart_interface.sigma import cholesky_factor, validate_sigma
 
 __all__ = [
     "NOISE_MODES",
@@ -54,7 +56,7 @@ class NoiseConfig:
     # dagger: probability of executing the supervisor rather than the robot.
     beta: float = 1.0
     # Symmetric actuator limits |u_i| <= limits_i, in m/s, m/s, rad/s.
-    limits: np.ndarray = field(default_factory=lambda: np.array([0.2, 0.2, 0.2]))
+    limits: np.ndarray = field(default_factory=contract_limits)
     # epsilon_greedy: the discrete action set, shape (K, 3); None means grid_actions(limits).
     actions: np.ndarray | None = None
 

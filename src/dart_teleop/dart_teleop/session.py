@@ -5,61 +5,35 @@
     DATA_DIR/SESSION/discarded/         episodes moved aside (never deleted)
     DATA_DIR/SESSION/broken/            unclosed bags kept after their salvage
 
-An episode's manifest status is `recording` while its bag is open, then `complete`; after a
-kill, `recorder --repair` turns `recording` into `repaired` (or `incomplete` when nothing was
-readable), and `discarded` marks an episode moved aside.
+The manifest is dart_interface.manifest's (`Manifest`, `EpisodeRecord`): an episode's status is
+`recording` while its bag is open, then `complete`; after a kill, `recorder --repair` turns
+`recording` into `repaired` (or `incomplete` when nothing was readable), and `discarded` marks
+an episode moved aside.
 """
 
-import json
-import os
+import re
 import shutil
-import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from dart_teleop.bag import SalvageError, salvage
+from rosbags.highlevel import AnyReaderError
 
-MANIFEST = "manifest.json"
-IMAGE_TOPIC = "/hsr/head_camera/image_raw"
-LABEL_TOPIC = "/dart/supervisor/cmd_vel"
-EXECUTED_TOPIC = "/hsr/cmd_vel"
+from dart_interface import names
+from dart_interface.manifest import EpisodeRecord, Manifest, read_manifest, write_manifest
+from dart_interface.status import EpisodeStatus
+from dart_teleop.bag import (
+    TYPESTORE,
+    Salvaged,
+    SalvageError,
+    recorded_namespace,
+    salvage,
+    summarize,
+)
+from dart_teleop.router import stamp_report
 
-__all__ = ["EpisodeRecord", "Session", "repair_session"]
+STATUS_TYPE = "diagnostic_msgs/msg/DiagnosticStatus"
+EPISODE_DIR = re.compile(r"episode_(\d+)")
 
-
-@dataclass
-class EpisodeRecord:
-    episode: int
-    dir: str
-    seed: int | None = None
-    steps: int = 0
-    success: bool = False
-    mode: str = "unknown"  # the injector's noise mode while the episode was recorded
-    sigma: list | None = None  # the Sigma in force at its start, 9 values row-major
-    counts: dict = field(default_factory=dict)  # topic -> messages written
-    unmatched: dict = field(default_factory=dict)  # see stamp_report()
-    paused: dict = field(default_factory=dict)  # topic -> messages not written while paused
-    late: int = 0  # messages that came after their episode's bag closed
-    duplicates: int = 0  # repeats of a (topic, stamp) already written, e.g. resent observations
-    status: str = "recording"
-    sim_duration_s: float = 0.0
-    wall_duration_s: float = 0.0
-    note: str = ""
-
-
-def stamp_report(images: set, labels: set, executed: set, terminal) -> dict:
-    """Every observation must have a label and an executed command with its stamp.
-
-    The terminal observation (the one that ended the episode) is answered by no one by design
-    and is not counted as unmatched.
-    """
-    answered = images - {terminal}
-    return {
-        "images_without_label": len(answered - labels),
-        "images_without_executed": len(answered - executed),
-        "labels_without_image": len(labels - images),
-        "executed_without_image": len(executed - images),
-    }
+__all__ = ["Session", "repair_session", "stamp_report"]
 
 
 class Session:
@@ -71,41 +45,33 @@ class Session:
             if self.root.exists():
                 raise FileExistsError(f"{self.root} exists already; not overwriting a session")
             self.root.mkdir(parents=True)
-            self.data = {
-                "session": self.root.name,
-                "storage": storage,
-                "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                "stopped": None,
-                "episodes": [],
-            }
+            self.manifest = Manifest(session=self.root.name, storage=storage)
             self.save()
         else:
-            self.data = json.loads((self.root / MANIFEST).read_text())
+            self.manifest = read_manifest(self.root)
 
     @classmethod
     def open(cls, root: Path) -> "Session":
-        if not (Path(root) / MANIFEST).is_file():
-            raise FileNotFoundError(f"{root}: no {MANIFEST}; not a recording session")
+        """An existing session; ManifestError when it has no readable manifest."""
         return cls(root, storage="", create=False)
 
     def episode_dir(self, episode: int) -> Path:
         return self.root / f"episode_{episode:04d}"
 
+    def next_episode(self) -> int:
+        """One above every episode number the manifest or an `episode_NNNN` directory uses."""
+        used = [e.episode for e in self.manifest.episodes]
+        used += [int(m[1]) for p in self.root.iterdir() if (m := EPISODE_DIR.fullmatch(p.name))]
+        return max(used, default=-1) + 1
+
     def put(self, record: EpisodeRecord) -> None:
         """Add or replace the record of `record.episode`, and save."""
-        episodes = [e for e in self.data["episodes"] if e["episode"] != record.episode]
-        episodes.append(asdict(record))
-        self.data["episodes"] = sorted(episodes, key=lambda e: e["episode"])
+        self.manifest.put(record)
         self.save()
 
     def save(self) -> None:
         """Write the manifest atomically: a reader sees the old one or the new one, whole."""
-        tmp = self.root / f".{MANIFEST}.tmp"
-        with open(tmp, "w") as f:
-            json.dump(self.data, f, indent=2)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.root / MANIFEST)
+        write_manifest(self.root, self.manifest)
 
     def move_aside(self, episode_dir: Path, folder: str) -> Path:
         target = self.root / folder / episode_dir.name
@@ -114,41 +80,74 @@ class Session:
         return target
 
 
-def repair_session(root: Path, log=print) -> list[dict]:
-    """Salvage every episode the manifest still lists as `recording`; return their records."""
+def repair_session(root: Path, log=print) -> list[EpisodeRecord]:
+    """Salvage every episode the manifest still lists as `recording`; return their records.
+
+    A salvaged episode's record is rebuilt from what was salvaged: message counts, unmatched
+    stamps, and steps, success and seed from its last episode status (so is the record of a
+    bag found closed after all, marked `complete`, but not returned). ManifestError when the
+    directory has no readable manifest.
+    """
     session = Session.open(root)
     repaired = []
-    for record in session.data["episodes"]:
-        if record["status"] != "recording":
+    for record in session.manifest.episodes:
+        if record.status != "recording":
             continue
-        bag = session.root / record["dir"]
-        if (bag / "metadata.yaml").exists():  # closed after all (e.g. the manifest lagged)
-            record["status"] = "complete"
+        bag = session.root / record.dir
+        if (bag / "metadata.yaml").exists():  # closed after all: the manifest lagged its close
+            try:
+                notes = _rebuild(record, summarize(bag))
+            except (AnyReaderError, OSError) as err:
+                notes = [f"closed, but unreadable: {err}"]
+            record.note = " ".join([record.note, *notes]).strip()
+            record.status = "complete"
             continue
         out = bag.with_name(bag.name + ".salvage")
         shutil.rmtree(out, ignore_errors=True)
         try:
             result = salvage(bag, out)
         except SalvageError as err:
-            record["status"], record["note"] = "incomplete", f"nothing readable: {err}"
+            record.status, record.note = "incomplete", f"nothing readable: {err}"
             log(f"{bag.name}: incomplete ({err})")
         else:
             kept = session.move_aside(bag, "broken")
             out.rename(bag)
-            record["status"] = "repaired"
-            record["counts"] = result.counts
-            times = result.log_times  # the recorder logs stamped messages at their stamps
-            record["unmatched"] = stamp_report(
-                times.get(IMAGE_TOPIC, set()),
-                times.get(LABEL_TOPIC, set()),
-                times.get(EXECUTED_TOPIC, set()),
-                terminal=None,  # interrupted: its last observation may well be unanswered
-            )
-            record["note"] = (
-                f"salvaged after an unclean stop; unreadable tail: {result.lost_bytes} bytes; "
-                f"the unclosed bag is kept in {kept.relative_to(session.root)}"
-            )
+            note = _rebuild(record, result)
+            record.status = "repaired"
+            record.note = " ".join(
+                [f"salvaged after an unclean stop; unreadable tail: {result.lost_bytes} bytes;",
+                 f"the unclosed bag is kept in {kept.relative_to(session.root)}", *note]
+            )  # fmt: skip
             log(f"{bag.name}: repaired, {sum(result.counts.values())} messages")
         repaired.append(record)
     session.save()
     return repaired
+
+
+def _rebuild(record: EpisodeRecord, result: Salvaged) -> list[str]:
+    """Fill `record` from what a bag holds; notes on what could not be read back."""
+    namespace = recorded_namespace(result.counts)
+    record.counts = dict(result.counts)
+    last, notes = None, []
+    if (data := result.latest.get(names.resolve(names.EPISODE, namespace))) is not None:
+        try:
+            last = EpisodeStatus.from_msg(TYPESTORE.deserialize_cdr(data, STATUS_TYPE))
+        except (ValueError, KeyError, IndexError) as err:  # rosbags' or the status's complaint
+            notes.append(f"(its last {names.EPISODE} is unreadable: {err})")
+    if last is not None:
+        record.steps, record.success, record.seed = last.step, last.success, last.seed
+        record.sim_duration_s = (last.stamp - last.start_stamp) * 1e-9
+    times = result.log_times  # the recorder logs stamped messages at their stamps
+
+    def stamps(name: str) -> set:
+        return times.get(names.resolve(name, namespace), set())
+
+    record.unmatched = stamp_report(
+        stamps(names.IMAGE),
+        stamps(names.SUPERVISOR_CMD),
+        stamps(names.EXECUTED_CMD),
+        # An ended episode's terminal observation needs no answer; an interrupted one's last
+        # observation may well be unanswered, and counts.
+        terminal=last.stamp if last is not None and last.done else None,
+    )
+    return notes

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dart_teleop.covariance import validate_sigma
+from dart_interface.sigma import validate_sigma
 from dart_trainer.policy_net import PolicyConfig, PolicyNet
 from dart_trainer.training import TrainReport
 
@@ -115,7 +115,9 @@ def save_checkpoint(
     """Write model and metadata to the directory `path`; returns it."""
     path = Path(path)
     if path.exists() and not overwrite:
-        raise CheckpointError(f"{path} exists; pass overwrite=True to replace it")
+        raise CheckpointError(
+            f"{path} exists; pass overwrite=True (`train --overwrite`) to replace it"
+        )
     if isinstance(report, TrainReport):
         report = report.to_dict()
     meta = {

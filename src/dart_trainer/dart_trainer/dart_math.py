@@ -16,7 +16,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from dart_teleop.covariance import validate_sigma
+from dart_interface.sigma import validate_sigma
 
 __all__ = [
     "estimate_epsilon",

@@ -17,7 +17,6 @@ be paired, and why; a pair holding a NaN or an infinity is not kept either, and 
         ...
 """
 
-import json
 import os
 import sqlite3
 import struct
@@ -30,6 +29,12 @@ from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_typestore
+
+from dart_interface import names
+from dart_interface.actions import twist_to_action
+from dart_interface.manifest import LOADABLE as MANIFEST_LOADABLE
+from dart_interface.manifest import ManifestError, read_manifest
+from dart_interface.status import EpisodeStatus
 
 __all__ = [
     "Dataset",
@@ -44,13 +49,10 @@ __all__ = [
     "read_episode",
 ]
 
-IMAGE_TOPIC = "/hsr/head_camera/image_raw"
-LABEL_TOPIC = "/dart/supervisor/cmd_vel"
-EXECUTED_TOPIC = "/hsr/cmd_vel"
-SIGMA_TOPIC = "/dart/sigma"
-EPISODE_TOPIC = "/hsr/episode"
-TOPICS = frozenset({IMAGE_TOPIC, LABEL_TOPIC, EXECUTED_TOPIC, SIGMA_TOPIC, EPISODE_TOPIC})
-LOADABLE = ("complete", "repaired", "unlisted")  # else: incomplete, recording, discarded
+# The contract's names of what a bag must hold; resolved in the namespace the graph ran in
+# (`/robot2/hsr/cmd_vel` for a session recorded under `-r __ns:=/robot2`).
+READ = (names.IMAGE, names.SUPERVISOR_CMD, names.EXECUTED_CMD, names.SIGMA, names.EPISODE)
+LOADABLE = (*MANIFEST_LOADABLE, "unlisted")  # else: incomplete, recording, discarded
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # for bags without embedded definitions
 BAG_ERRORS = (AnyReaderError, ReaderError, SerdeError, OSError, sqlite3.Error, struct.error)
 
@@ -196,14 +198,15 @@ def _session_entries(session: Path) -> list[EpisodeEntry]:
             raise DatasetError(f"{session}: no episodes (no manifest.json, no episode_* bags)")
         return [EpisodeEntry(session, i, d, "unlisted") for i, d in enumerate(dirs)]
     try:
-        listed = json.loads(manifest.read_text())["episodes"]
+        listed = read_manifest(session).episodes
         entries = [
-            EpisodeEntry(session, int(e["episode"]), str(e["dir"]), str(e["status"]),
-                         tuple(map(float, e["sigma"])) if e.get("sigma") else None)
+            EpisodeEntry(session, e.episode, e.dir, e.status,
+                         tuple(map(float, e.sigma)) if e.sigma else None)
             for e in listed
         ]  # fmt: skip
-    except (OSError, ValueError, KeyError, TypeError) as err:
-        raise DatasetError(f"{manifest}: unreadable manifest: {err!r}") from err
+    except (ManifestError, ValueError, TypeError) as err:
+        raise DatasetError(str(err) if isinstance(err, ManifestError)
+                           else f"{manifest}: unreadable manifest: {err!r}") from err  # fmt: skip
     if not entries:
         raise DatasetError(f"{session}: no episodes (manifest.json lists none)")
     return sorted(entries, key=lambda e: e.episode)
@@ -273,36 +276,52 @@ def _image(msg, bag: Path) -> np.ndarray:
     return data[: step * height].reshape(height, step)[:, : 3 * width].reshape(height, width, 3)
 
 
+def _namespace(bag: Path, topics) -> str:
+    """The namespace the recorded graph ran in, from the first contract topic the bag has."""
+    try:
+        for anchor in (names.IMAGE, names.EPISODE, names.SUPERVISOR_CMD, names.EXECUTED_CMD):
+            if (found := names.namespace_of(topics, anchor, default="")) != "":
+                return found
+    except ValueError as err:
+        raise DatasetError(f"{bag}: {err}") from err
+    return "/"
+
+
 def _read_bag(bag: Path):
     """Images, labels and commands by stamp, Sigmas by log time, the done stamp, duplicates."""
     if not (bag / "metadata.yaml").is_file():
         raise DatasetError(f"{bag}: not a rosbag2 bag (no metadata.yaml)")
-    by_topic = {IMAGE_TOPIC: {}, LABEL_TOPIC: {}, EXECUTED_TOPIC: {}}
+    by_topic = {names.IMAGE: {}, names.SUPERVISOR_CMD: {}, names.EXECUTED_CMD: {}}
     sigmas, done, duplicates = [], None, 0
     try:
         with AnyReader([bag], default_typestore=TYPESTORE) as reader:
-            wanted = [c for c in reader.connections if c.topic in TOPICS]
+            namespace = _namespace(bag, [c.topic for c in reader.connections])
+            contract = {names.resolve(name, namespace): name for name in READ}
+            wanted = [c for c in reader.connections if c.topic in contract]
             for conn, log_ns, raw in reader.messages(connections=wanted):
-                msg = reader.deserialize(raw, conn.msgtype)
-                if conn.topic == SIGMA_TOPIC:
+                msg, name = reader.deserialize(raw, conn.msgtype), contract[conn.topic]
+                if name == names.SIGMA:
                     values = np.asarray(msg.data, dtype=float)
                     if values.size != 9:
-                        raise DatasetError(f"{bag}: /dart/sigma at {log_ns} ns has "
+                        raise DatasetError(f"{bag}: {conn.topic} at {log_ns} ns has "
                                            f"{values.size} values; expected 9")  # fmt: skip
                     sigmas.append((log_ns, values.reshape(3, 3)))
-                elif conn.topic == EPISODE_TOPIC:
-                    status = {kv.key: kv.value for kv in msg.values}
-                    if status.get("done") == "true" and done is None:
-                        done = int(status["stamp"]) if status.get("stamp", "").isdigit() else -1
+                elif name == names.EPISODE:
+                    try:
+                        status = EpisodeStatus.from_msg(msg)
+                    except ValueError as err:
+                        raise DatasetError(f"{bag}: {conn.topic} at {log_ns} ns: {err}") from err
+                    if status.done and done is None:
+                        done = status.stamp
                 else:
-                    store, stamp = by_topic[conn.topic], _stamp_ns(msg)
+                    store, stamp = by_topic[name], _stamp_ns(msg)
                     if stamp in store:
                         duplicates += 1
                         continue
-                    if conn.topic == IMAGE_TOPIC:
+                    if name == names.IMAGE:
                         store[stamp] = _image(msg, bag)
                     else:
-                        store[stamp] = (msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z)
+                        store[stamp] = tuple(twist_to_action(msg.twist))
     except BAG_ERRORS as err:
         raise DatasetError(f"{bag}: cannot read bag: {err}") from err
     sigmas.sort(key=lambda s: s[0])

@@ -55,6 +55,7 @@ def train_round(
     train_config: TrainConfig | None = None,
     label_offset: int = 0,
     sigma_history=(),
+    overwrite: bool = False,
 ) -> RoundResult:
     """Fit on the non-held-out episodes of `sessions`, estimate and scale Sigma on the rest.
 
@@ -96,7 +97,12 @@ def train_round(
         sigma = scale_sigma(sigma_hat, used_alpha, horizon)
     history = [*sigma_history, *([sigma] if sigma is not None else [])]
     path = save_checkpoint(
-        out, model, episodes=_names(data.report, fit_ids), sigma_history=history, report=report
+        out,
+        model,
+        episodes=_names(data.report, fit_ids),
+        sigma_history=history,
+        report=report,
+        overwrite=overwrite,
     )
     result = RoundResult(
         checkpoint=str(path),
@@ -119,22 +125,62 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="train", description="Fit the policy on recorded sessions and estimate Sigma."
     )
-    parser.add_argument("--sessions", nargs="+", type=Path, required=True)
+    parser.add_argument(
+        "--sessions",
+        nargs="+",
+        type=Path,
+        required=True,
+        help="session directories (DATA_DIR/SESSION) to train on",
+    )
     parser.add_argument("--out", type=Path, required=True, help="checkpoint directory to write")
-    parser.add_argument("--alpha", type=float, default=3.0)
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing checkpoint at --out"
+    )
+    parser.add_argument(
+        "--alpha",
+        type=float,
+        default=3.0,
+        help="anticipated error: a multiple of T tr(Sigma_hat_1) (default), "
+        "or absolute with --absolute",
+    )
     parser.add_argument(
         "--absolute", action="store_true", help="alpha is absolute (default: relative)"
     )
     parser.add_argument(
-        "--sigma-reference", type=float, nargs=9, help="Sigma_hat_1 for a relative alpha"
+        "--sigma-reference",
+        type=float,
+        nargs=9,
+        help="Sigma_hat_1 (9 values row-major) for a relative alpha; default: "
+        "this round's estimate",
     )
-    parser.add_argument("--heldout-fraction", type=float, default=0.2)
-    parser.add_argument("--label-offset", type=int, default=0)
-    parser.add_argument("--epochs", type=int, default=30)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="cpu")
-    args = parser.parse_args(argv)
-    config = TrainConfig(epochs=args.epochs, seed=args.seed, device=args.device)
+    parser.add_argument(
+        "--heldout-fraction",
+        type=float,
+        default=0.2,
+        help="episodes held out to estimate Sigma; 0: fit on all, no Sigma",
+    )
+    parser.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.2,
+        help="fitted episodes held out for early stopping; 0: none, keep the last epoch",
+    )
+    parser.add_argument(
+        "--label-offset",
+        type=int,
+        default=0,
+        help="pair each image with the label k frames later (human delay)",
+    )
+    parser.add_argument("--epochs", type=int, default=30, help="most training epochs")
+    parser.add_argument("--seed", type=int, default=0, help="training seed")
+    parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, ...")
+    args = parser.parse_args(argv)  # fmt: skip
+    try:
+        config = TrainConfig(
+            epochs=args.epochs, seed=args.seed, device=args.device, val_fraction=args.val_fraction
+        )
+    except ValueError as err:
+        parser.error(str(err))
     reference = None if args.sigma_reference is None else np.reshape(args.sigma_reference, (3, 3))
     try:
         result = train_round(
@@ -146,6 +192,7 @@ def main(argv=None) -> int:
             heldout_fraction=args.heldout_fraction,
             train_config=config,
             label_offset=args.label_offset,
+            overwrite=args.overwrite,
         )
     except (DatasetError, ValueError, FileExistsError) as err:
         print(f"train: {err}", file=sys.stderr)
@@ -155,7 +202,12 @@ def main(argv=None) -> int:
     if result.sigma is not None:
         print(f"held-out MSE {result.heldout_mse:.3g}, T = {result.horizon:.1f}")
         print(f"Sigma_hat = {np.round(result.sigma_hat, 7).tolist()}")
-        print(f"Sigma (alpha = {result.alpha:.4g}) = {np.round(result.sigma, 7).tolist()}")
+        if args.absolute:
+            scale = f"absolute alpha {args.alpha:g}"
+        else:
+            scale = (f"relative alpha {args.alpha:g}: {args.alpha:g} x T tr(Sigma_hat_1) = "
+                     f"absolute alpha {result.alpha:.4g}")  # fmt: skip
+        print(f"Sigma ({scale}) = {np.round(result.sigma, 7).tolist()}")
     return 0
 
 

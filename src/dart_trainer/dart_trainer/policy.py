@@ -12,58 +12,43 @@ fit (missing, another image size) is refused and the current one stays in force.
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from dart_teleop import interface
-from dart_teleop.interface import action_to_twist
-from dart_teleop.node_main import run_node
+from dart_interface import names, qos
+from dart_interface.messages import command_msg
+from dart_interface.node_main import run_node
+from dart_interface.params import ParamSpec, declare_parameters
 from dart_trainer.checkpoint import CheckpointError, load_checkpoint
-from dart_trainer.trainer import CHECKPOINT_TOPIC
 from dart_trainer.training import predict
 
-OUTPUTS = (interface.ROBOT_CMD, interface.EXECUTED_CMD)
-IMAGE_QOS = 10
+OUTPUTS = (names.ROBOT_CMD, names.EXECUTED_CMD)
+IMAGE_QOS = 10  # keep-last 10, reliable: as the sim's camera
+PARAMS = (
+    ParamSpec("checkpoint", "", "checkpoint directory; setting it at run time loads the new one"),
+    ParamSpec("output", names.ROBOT_CMD, "where commands go", choices=OUTPUTS, read_only=True),
+    ParamSpec("follow_trainer", False, f"load every checkpoint announced on "
+              f"{names.TRAINER_CHECKPOINT} (DAgger)", read_only=True),
+)  # fmt: skip
 
 
 class Policy(Node):
     def __init__(self, **kwargs):
         super().__init__("policy", **kwargs)
-        path = self.declare_parameter(
-            "checkpoint", "", ParameterDescriptor(description="checkpoint directory")
-        ).value
-        output = self.declare_parameter(
-            "output",
-            interface.ROBOT_CMD,
-            ParameterDescriptor(
-                description="where commands go",
-                additional_constraints=f"one of: {', '.join(OUTPUTS)}",
-                read_only=True,
-            ),
-        ).value
-        if output not in OUTPUTS:
-            raise ValueError(f"output must be one of {list(OUTPUTS)}; got {output!r}")
-        follow = self.declare_parameter(
-            "follow_trainer",
-            False,
-            ParameterDescriptor(
-                description=f"load every checkpoint announced on {CHECKPOINT_TOPIC} (DAgger)",
-                read_only=True,
-            ),
-        ).value
-        self.checkpoint = self._load(path)  # ValueError: refuse to start without a policy
+        p = declare_parameters(self, PARAMS)
+        self.checkpoint = self._load(p["checkpoint"])  # ValueError: no start without a policy
         self.add_on_set_parameters_callback(self.checkpoint_callback)
         self.answered = 0
-        self.pub = self.create_publisher(TwistStamped, output, interface.COMMAND_QOS)
-        self.create_subscription(Image, "hsr/head_camera/image_raw", self.image_callback, IMAGE_QOS)
-        if follow:
+        self.pub = self.create_publisher(TwistStamped, p["output"], qos.COMMAND_QOS)
+        self.create_subscription(Image, names.IMAGE, self.image_callback, IMAGE_QOS)
+        if p["follow_trainer"]:
             self.create_subscription(
-                String, CHECKPOINT_TOPIC, self.trainer_callback, interface.SIGMA_QOS
+                String, names.TRAINER_CHECKPOINT, self.trainer_callback, qos.LATCHED_QOS
             )
-        self.get_logger().info(f"policy {path} -> {self.pub.topic_name}")
+        self.get_logger().info(f"policy {p['checkpoint']} -> {self.pub.topic_name}")
 
     def trainer_callback(self, msg: String) -> None:
         """A retrained checkpoint: loaded through the same check as a parameter change."""
@@ -109,13 +94,9 @@ class Policy(Node):
             return
         image = np.frombuffer(msg.data, np.uint8).reshape(1, msg.height, msg.width, 3)
         action = predict(self.checkpoint.model, image)[0]
-        out = TwistStamped()
-        out.header = msg.header
-        out.header.frame_id = "base_footprint"
-        action_to_twist(action, out.twist)
-        self.pub.publish(out)
+        self.pub.publish(command_msg(msg.header.stamp, action))
         self.answered += 1
 
 
 def main(args=None):
-    return run_node(Policy, "policy", args)
+    return run_node(Policy, "policy", args, params=PARAMS, doc=__doc__)

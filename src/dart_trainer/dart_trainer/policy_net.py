@@ -18,6 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from dart_interface.actions import limits
+
 __all__ = [
     "ACTION_DIM",
     "CHANNELS_LAST",
@@ -68,7 +70,7 @@ class PolicyConfig:
     # Width of the fully connected hidden layer.
     hidden: int = 128
     # Symmetric limits |u_i| <= limits_i of [vx, vy, wz], m/s, m/s, rad/s: outputs lie within.
-    action_limits: tuple[float, float, float] = (0.2, 0.2, 0.2)
+    action_limits: tuple[float, float, float] = tuple(limits().tolist())
     # Per-channel (r, g, b) mean and standard deviation of pixel / 255, used to normalise.
     mean: tuple[float, float, float] = (0.5, 0.5, 0.5)
     std: tuple[float, float, float] = (0.25, 0.25, 0.25)

@@ -5,6 +5,9 @@
                                           applies it to the next demonstrations
   pub  dart/trainer/checkpoint (String)   the latest checkpoint directory, latched: a policy
                                           node reloads it (DAgger retrains)
+  pub  dart/trainer/status (DiagnosticStatus, latched)  round, state (training, done,
+                                          failed), message and checkpoint: a caller tells a
+                                          failed round from a slow one
   sub  hsr/episode                        counts ended episodes for the `train_after` schedule
 
 A round is dart_trainer.offline.train_round: fit on all but `heldout_fraction` of the
@@ -16,74 +19,81 @@ import threading
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from dart_teleop import interface
-from dart_teleop.interface import sigma_to_msg
-from dart_teleop.node_main import run_node
+from dart_interface import names, qos
+from dart_interface.messages import sigma_to_msg
+from dart_interface.node_main import run_node
+from dart_interface.params import ParamSpec, declare_parameters
+from dart_interface.status import EpisodeStatus, TrainerStatus
 from dart_trainer.offline import train_round
 from dart_trainer.training import TrainConfig
 
-CHECKPOINT_TOPIC = "dart/trainer/checkpoint"
-
-
-def _descriptor(description, low=None, high=None):
-    kwargs = {"description": description}
-    if low is not None:
-        kwargs["floating_point_range"] = [FloatingPointRange(from_value=low, to_value=high)]
-    return ParameterDescriptor(**kwargs)
-
-
-PARAMETERS = {
-    "sessions": (Parameter.Type.STRING_ARRAY, _descriptor("session directories to train on")),
-    "out_dir": ("runs/trainer", _descriptor("checkpoints go to out_dir/round_NN")),
-    "alpha": (3.0, _descriptor("anticipated error: absolute, or a multiple (relative)", 0.0, 1e6)),
-    "relative": (True, _descriptor("alpha as a multiple of T tr(Sigma_hat_1)")),
-    "heldout_fraction": (0.2, _descriptor("episodes held out to estimate Sigma", 0.0, 0.9)),
-    "epochs": (30, _descriptor("most training epochs")),
-    "seed": (0, _descriptor("training seed")),
-    "train_after": (Parameter.Type.INTEGER_ARRAY, _descriptor("ended-episode counts to train at")),
-}
+PARAMS = (
+    ParamSpec("sessions", Parameter.Type.STRING_ARRAY, "session directories to train on"),
+    ParamSpec("out_dir", "runs/trainer", "checkpoints go to out_dir/round_NN"),
+    ParamSpec("alpha", 3.0, "anticipated error: absolute, or a multiple (relative)",
+              low=0.0, high=1e6),
+    ParamSpec("relative", True, "alpha as a multiple of T tr(Sigma_hat_1)"),
+    ParamSpec("heldout_fraction", 0.2, "episodes held out to estimate Sigma; 0: fit on all",
+              low=0.0, high=0.9),
+    ParamSpec("epochs", 30, "most training epochs", low=1, high=100_000),
+    ParamSpec("seed", 0, "training seed", low=0, high=2**31 - 1),
+    ParamSpec("train_after", Parameter.Type.INTEGER_ARRAY, "ended-episode counts to train at"),
+)  # fmt: skip
 
 
 class Trainer(Node):
     def __init__(self, **kwargs):
         super().__init__("trainer", **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            descriptor.name = name
-            self.declare_parameter(name, default, descriptor)
+        declare_parameters(self, PARAMS)
         self.round = 0
         self.sigma_reference = None  # the first round's Sigma_hat (relative alpha)
         self.sigma_history = []
         self.ended = set()  # episodes seen done on hsr/episode
         self.thread = None
         self.last_result = None
-        self.sigma_pub = self.create_publisher(
-            Float64MultiArray, interface.SIGMA, interface.SIGMA_QOS
+        self.sigma_pub = self.create_publisher(Float64MultiArray, names.SIGMA, qos.LATCHED_QOS)
+        self.checkpoint_pub = self.create_publisher(
+            String, names.TRAINER_CHECKPOINT, qos.LATCHED_QOS
         )
-        self.checkpoint_pub = self.create_publisher(String, CHECKPOINT_TOPIC, interface.SIGMA_QOS)
-        self.create_service(Trigger, "dart/trainer/train", self.train_callback)
+        self.status_pub = self.create_publisher(
+            DiagnosticStatus, names.TRAINER_STATUS, qos.LATCHED_QOS
+        )
+        self._status("idle", "no round yet")
+        self.create_service(Trigger, names.TRAIN, self.train_callback)
         self.create_subscription(
-            DiagnosticStatus, "hsr/episode", self.episode_callback, interface.SIGMA_QOS
+            DiagnosticStatus, names.EPISODE, self.episode_callback, qos.LATCHED_QOS
         )
 
     def _value(self, name):
-        value = self.get_parameter(name).value
+        try:
+            value = self.get_parameter(name).value
+        except ParameterUninitializedException:  # an array parameter never set
+            return []
         return [] if value is None else value
+
+    def _status(self, state: str, message: str, checkpoint: str = "") -> None:
+        self.status_pub.publish(TrainerStatus(self.round, state, message, checkpoint).to_msg())
 
     def train_callback(self, request, response):
         response.success, response.message = self.start_round()
         return response
 
     def episode_callback(self, msg: DiagnosticStatus) -> None:
-        values = {kv.key: kv.value for kv in msg.values}
-        if values.get("done") != "true" or values.get("episode") in self.ended:
+        try:
+            status = EpisodeStatus.from_msg(msg)
+        except ValueError as err:
+            self.get_logger().error(f"ignored a status on {names.EPISODE}: {err}",
+                                    throttle_duration_sec=5.0)  # fmt: skip
             return
-        self.ended.add(values.get("episode"))
+        if not status.done or status.episode in self.ended:
+            return
+        self.ended.add(status.episode)
         if len(self.ended) in set(self._value("train_after")):
             _, message = self.start_round()
             self.get_logger().info(f"{len(self.ended)} episodes ended: {message}")
@@ -108,6 +118,7 @@ class Trainer(Node):
         self.thread = threading.Thread(
             target=self._train, args=(list(sessions), out, settings), daemon=True
         )
+        self._status("training", f"training on {list(sessions)} -> {out}")
         self.thread.start()
         return True, f"round {self.round} started -> {out}"
 
@@ -123,6 +134,7 @@ class Trainer(Node):
             )
         except (ValueError, FileExistsError) as err:
             self.get_logger().error(f"round {self.round} failed: {err}")
+            self._status("failed", str(err))
             return
         self.last_result = result
         if result.sigma is not None:
@@ -131,6 +143,7 @@ class Trainer(Node):
             self.sigma_history.append(result.sigma)
             self.sigma_pub.publish(sigma_to_msg(result.sigma))
         self.checkpoint_pub.publish(String(data=result.checkpoint))
+        self._status("done", f"done in {result.train_wall_s:.1f} s", result.checkpoint)
         self.get_logger().info(
             f"round {self.round} done in {result.train_wall_s:.1f} s: {result.checkpoint}; "
             f"held-out MSE {result.heldout_mse:.3g}"
@@ -143,4 +156,4 @@ def _diag(sigma) -> list:
 
 
 def main(args=None):
-    return run_node(Trainer, "trainer", args)
+    return run_node(Trainer, "trainer", args, params=PARAMS, doc=__doc__)

@@ -155,7 +155,7 @@ def split_episodes(episode_ids, val_fraction: float, seed: int) -> tuple[list, l
     if len(episodes) < 2:
         raise ValueError(
             f"validation by episode needs at least 2 episodes; got {len(episodes)} "
-            "(set val_fraction=0 to train without validation)"
+            "(set val_fraction=0, `train --val-fraction 0`, to train without validation)"
         )
     n_val = min(max(1, round(val_fraction * len(episodes))), len(episodes) - 1)
     held_out = np.random.default_rng(seed).choice(len(episodes), size=n_val, replace=False)

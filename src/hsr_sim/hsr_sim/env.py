@@ -4,11 +4,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dart_interface.actions import limits
 from hsr_sim.physics import HsrPhysics
 from hsr_sim.render import HeadCamera
 from hsr_sim.task import ClutterTask
 
-ACTION_LIMITS = np.array([0.2, 0.2, 0.2])  # |vx|, |vy| (m/s), |wz| (rad/s)
+ACTION_LIMITS = limits()  # |vx|, |vy| (m/s), |wz| (rad/s): the contract's actuator limits
 MAX_LAYOUT_DRAWS = 20  # layouts drawn per reset before giving up on a hidden goal
 
 
@@ -59,7 +60,7 @@ class HsrClutterEnv:
         self.horizon = horizon
         self.physics_substeps = physics_substeps
         self.control_rate_hz = float(control_rate_hz)
-        self.image_size = (image_width, image_height)
+        self.image_size = (image_height, image_width)  # (height, width), as everywhere
         self.action_limits = ACTION_LIMITS.copy()
         self.physics = HsrPhysics(
             image_width=image_width,

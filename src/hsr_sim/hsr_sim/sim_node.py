@@ -20,64 +20,42 @@ import sys
 import time
 
 import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import Pose, PoseArray, TwistStamped
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
 
+from dart_interface import names, qos
+from dart_interface.messages import stamp_key, twist_to_action
+from dart_interface.node_main import run_node
+from dart_interface.params import ParamSpec, declare_parameters
+from dart_interface.status import EpisodeStatus
 from hsr_sim import model as world
 from hsr_sim.env import HsrClutterEnv
 
-IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-EPISODE_QOS = QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
-COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 RESEND_PERIOD = 1.0  # s of wall time: lockstep republishes an unanswered observation
 
-
-def _float_range(low, high):
-    return ParameterDescriptor(
-        floating_point_range=[FloatingPointRange(from_value=low, to_value=high)]
-    )
-
-
-def _int_range(low, high):
-    return ParameterDescriptor(integer_range=[IntegerRange(from_value=low, to_value=high, step=1)])
-
-
-PARAMETERS = {
-    # name: (default, descriptor, description, changeable while running)
-    "seed": (0, _int_range(0, 2**31 - 1), "seed of the next episode; later ones count up", True),
-    "image_width": (128, _int_range(16, 1920), "head camera image width in pixels", False),
-    "image_height": (128, _int_range(16, 1080), "head camera image height in pixels", False),
-    "control_rate_hz": (10.0, _float_range(0.5, 200.0), "control steps per sim second", False),
-    "horizon": (150, _int_range(1, 100_000), "steps after which an episode ends", True),
-    "lockstep": (True, ParameterDescriptor(), "wait for the command of each observation", False),
-    "watchdog_timeout": (
-        0.5,
-        _float_range(0.01, 10.0),
-        "real time: seconds without a command before the base is stopped",
-        True,
-    ),
-    "physics_substeps": (20, _int_range(1, 1000), "physics steps per control step", False),
-    "autostart": (True, ParameterDescriptor(), "start the first episode without a reset", False),
-}
+PARAMS = (
+    ParamSpec("seed", 0, "seed of the next episode; later ones count up", low=0, high=2**31 - 1),
+    ParamSpec("image_width", 128, "head camera image width in pixels", low=16, high=1920,
+              read_only=True),
+    ParamSpec("image_height", 128, "head camera image height in pixels", low=16, high=1080,
+              read_only=True),
+    ParamSpec("control_rate_hz", 10.0, "control steps per sim second", low=0.5, high=200.0,
+              read_only=True),
+    ParamSpec("horizon", 150, "steps after which an episode ends", low=1, high=100_000),
+    ParamSpec("lockstep", True, "wait for the command of each observation", read_only=True),
+    ParamSpec("watchdog_timeout", 0.5,
+              "real time: seconds without a command before the base is stopped",
+              low=0.01, high=10.0),
+    ParamSpec("physics_substeps", 20, "physics steps per control step", low=1, high=1000,
+              read_only=True),
+    ParamSpec("autostart", True, "start the first episode without a reset", read_only=True),
+)  # fmt: skip
 
 
 def _stamp(nanoseconds: int):
@@ -89,10 +67,7 @@ def _stamp(nanoseconds: int):
 class Sim(Node):
     def __init__(self, **kwargs):
         super().__init__("sim", **kwargs)
-        for name, (default, descriptor, description, _) in PARAMETERS.items():
-            descriptor.name, descriptor.description = name, description
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        p = declare_parameters(self, PARAMS)
         self.env = HsrClutterEnv(
             image_width=p["image_width"],
             image_height=p["image_height"],
@@ -104,12 +79,9 @@ class Sim(Node):
             "object_names",
             list(self.env.object_names),
             ParameterDescriptor(
-                name="object_names",
-                description="order of the poses on hsr/objects (goal first)",
-                read_only=True,
+                description="order of the poses on hsr/objects (goal first)", read_only=True
             ),
         )
-        self.add_on_set_parameters_callback(self.validate_callback)
         self.add_post_set_parameters_callback(self.apply_callback)
         self.lockstep = p["lockstep"]
         self.period_ns = round(1e9 / p["control_rate_hz"])
@@ -128,16 +100,16 @@ class Sim(Node):
         self.last_publish = 0.0
         self._camera_info = self._make_camera_info()
 
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
-        self.image_pub = self.create_publisher(Image, "hsr/head_camera/image_raw", IMAGE_QOS)
-        self.info_pub = self.create_publisher(
-            CameraInfo, "hsr/head_camera/camera_info", RELIABLE_QOS
+        self.clock_pub = self.create_publisher(ClockMsg, names.CLOCK, 10)
+        self.image_pub = self.create_publisher(Image, names.IMAGE, qos.SENSOR_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos.SENSOR_QOS)
+        self.joints_pub = self.create_publisher(JointState, names.JOINT_STATES, 10)
+        self.objects_pub = self.create_publisher(PoseArray, names.OBJECTS, 10)
+        self.episode_pub = self.create_publisher(DiagnosticStatus, names.EPISODE, qos.LATCHED_QOS)
+        self.create_subscription(
+            TwistStamped, names.EXECUTED_CMD, self.command_callback, qos.COMMAND_QOS
         )
-        self.joints_pub = self.create_publisher(JointState, "hsr/joint_states", 10)
-        self.objects_pub = self.create_publisher(PoseArray, "hsr/objects", 10)
-        self.episode_pub = self.create_publisher(DiagnosticStatus, "hsr/episode", EPISODE_QOS)
-        self.create_subscription(TwistStamped, "hsr/cmd_vel", self.command_callback, COMMAND_QOS)
-        self.create_service(Trigger, "hsr/reset", self.reset_callback)
+        self.create_service(Trigger, names.RESET, self.reset_callback)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
             self.create_timer(RESEND_PERIOD / 4, self.resend_callback, clock=wall)
@@ -151,16 +123,6 @@ class Sim(Node):
             self.start_episode()
 
     # --- parameters -------------------------------------------------------------------
-    def validate_callback(self, params) -> SetParametersResult:
-        for param in params:
-            if not PARAMETERS[param.name][3]:
-                return SetParametersResult(
-                    successful=False,
-                    reason=f"{param.name} is fixed while the sim runs; "
-                    "restart the sim to change it",
-                )
-        return SetParametersResult(successful=True)
-
     def apply_callback(self, params) -> None:
         for param in params:
             if param.name == "seed":
@@ -190,7 +152,7 @@ class Sim(Node):
 
     # --- commands and stepping ------------------------------------------------------------
     def command_callback(self, msg: TwistStamped) -> None:
-        action = np.array([msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z])
+        action = twist_to_action(msg.twist)
         if not np.isfinite(action).all():
             self.get_logger().error(
                 f"command on hsr/cmd_vel is not finite ({action.tolist()}): ignored",
@@ -200,8 +162,7 @@ class Sim(Node):
         if not self.lockstep:
             self.command, self.command_time = action, time.monotonic()
             return
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if not self.running or key != self.stamp:
+        if not self.running or stamp_key(msg.header) != self.stamp:
             self.ignored_commands += 1  # an answer to an older observation, or no episode
             return
         self.step(action)
@@ -280,34 +241,23 @@ class Sim(Node):
         self.episode_pub.publish(self._episode_status())
         self.last_publish = time.monotonic()
 
-    def _episode_status(self) -> DiagnosticStatus:
+    def _episode_status(self):
         info = self.info
-        message = "running" if self.running else "success" if info["success"] else "horizon reached"
-        values = {
-            "episode": self.episode,
-            "seed": self.seed,
-            "step": info["step"],
-            "done": not self.running,
-            "success": info["success"],
-            "goal_visible": info["goal_visible"],
-            "path_clear": info["path_clear"],
-            "goal_pixels": info["goal_pixels"],
-            "stamp": self.stamp_ns,  # sim time of the observation, ns: routes stamped data
-            "start_stamp": self.start_ns,  # stamp of the episode's first observation
-        }
-        return DiagnosticStatus(
-            level=DiagnosticStatus.OK,
-            name="hsr/episode",
-            message=message,
-            hardware_id="hsr_sim",
-            values=[
-                KeyValue(key=k, value=str(v).lower() if isinstance(v, bool) else str(v))
-                for k, v in values.items()
-            ],
-        )
+        return EpisodeStatus(
+            episode=self.episode,
+            stamp=self.stamp_ns,  # sim time of the observation, ns: routes stamped data
+            start_stamp=self.start_ns,  # stamp of the episode's first observation
+            seed=self.seed,
+            step=info["step"],
+            done=not self.running,
+            success=bool(info["success"]),
+            goal_visible=bool(info["goal_visible"]),
+            path_clear=bool(info["path_clear"]),
+            goal_pixels=int(info["goal_pixels"]),
+        ).to_msg()
 
     def _make_camera_info(self) -> CameraInfo:
-        width, height = self.env.image_size
+        height, width = self.env.image_size
         fy = 0.5 * height / math.tan(math.radians(world.CAMERA_FOVY) / 2)
         fx, cx, cy = fy, (width - 1) / 2, (height - 1) / 2  # square pixels
         info = CameraInfo()
@@ -320,27 +270,13 @@ class Sim(Node):
         info.p = [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
         return info
 
+    def destroy_node(self):
+        self.env.close()
+        return super().destroy_node()
+
 
 def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = Sim()
-    except (ValueError, ParameterException) as err:
-        print(f"sim: invalid start-up parameters: {err}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except rclpy_implementation.RCLError:
-        if rclpy.ok():  # else: a shutdown signal raced the executor's wait set: a clean stop
-            raise
-    finally:
-        node.env.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(Sim, "sim", args, params=PARAMS, doc=__doc__)
 
 
 if __name__ == "__main__":

@@ -34,9 +34,9 @@ HIDER_ATTEMPTS = 10  # poses drawn per hider before it is left out (it then stan
 _SPECS = dict(zip(world.OBJECT_NAMES, world.OBJECTS, strict=True))
 
 
-def min_goal_pixels(image_width: int, image_height: int) -> int:
+def min_goal_pixels(image_height: int, image_width: int) -> int:
     """The identifiability threshold at an image size: MIN_GOAL_PIXELS per 128 x 128."""
-    return int(np.ceil(MIN_GOAL_PIXELS * image_width * image_height / _REFERENCE_AREA))
+    return int(np.ceil(MIN_GOAL_PIXELS * image_height * image_width / _REFERENCE_AREA))
 
 
 def on_shelf(pose) -> bool:
@@ -119,7 +119,7 @@ class ClutterTask:
         physics.forward()
 
     def evaluate(self, physics: HsrPhysics, goal_pixels: int, image_size) -> SuccessTerms:
-        """The success terms given the goal's pixel count in a (width, height) segmentation."""
+        """The success terms given the goal's pixel count in a (height, width) segmentation."""
         return SuccessTerms(
             goal_visible=goal_pixels >= min_goal_pixels(*image_size),
             path_clear=path_clear(physics.gripper_position()[:2], physics.object_poses()),

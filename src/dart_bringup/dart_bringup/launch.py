@@ -11,6 +11,7 @@ is stopped with SIGINT, then SIGTERM, then SIGKILL, so that no process outlives 
 
 import contextlib
 import fcntl
+import json
 import os
 import random
 import shutil
@@ -73,13 +74,18 @@ def ros_value(value) -> str:
     """A parameter value as `-p name:=VALUE` wants it: floats always with a decimal point.
 
     rcl's YAML parser refuses a list mixing integers and doubles, and reads 1e-05 as a string.
+    A list with a float is all floats; strings in a list are double-quoted, so that a path or
+    "1" stays a string.
     """
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float | np.floating):
         return np.format_float_positional(float(value), trim="0")
     if isinstance(value, list | tuple | np.ndarray):
-        return "[" + ", ".join(ros_value(v) for v in value) + "]"
+        if any(isinstance(v, float | np.floating) for v in value):  # [0.1, 0] is all doubles
+            value = [float(v) for v in value]
+        items = (json.dumps(v) if isinstance(v, str) else ros_value(v) for v in value)
+        return "[" + ", ".join(items) + "]"
     return str(value)
 
 
@@ -181,6 +187,7 @@ class Graph:
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.nodes = {}
+        self.codes = {}  # exit codes, once stopped
         try:
             for spec in specs:
                 self.nodes[spec.executable] = NodeProcess(
@@ -207,4 +214,5 @@ class Graph:
         """Stop `first` (in order), then the rest, newest first; return the exit codes."""
         order = [n for n in first if n in self.nodes]
         order += [n for n in reversed(self.nodes) if n not in order]
-        return {name: self.nodes[name].stop() for name in order}
+        self.codes = {name: self.nodes[name].stop() for name in order}
+        return self.codes

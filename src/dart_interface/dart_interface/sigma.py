@@ -8,8 +8,7 @@ outside (a parameter, a `/dart/sigma` message, a trainer estimate) goes through
 
 import numpy as np
 
-ACTION_NAMES = ("vx", "vy", "wz")
-ACTION_DIM = len(ACTION_NAMES)
+from dart_interface.actions import ACTION_DIM, ACTION_NAMES
 
 # Relative tolerances: Sigma entries are squared velocities (~1e-4), so both scale with the
 # largest entry instead of being absolute.
@@ -17,8 +16,6 @@ SYMMETRY_RTOL = 1e-8
 PSD_RTOL = 1e-10
 
 __all__ = [
-    "ACTION_DIM",
-    "ACTION_NAMES",
     "cholesky_factor",
     "sigma_from_flat",
     "validate_sigma",

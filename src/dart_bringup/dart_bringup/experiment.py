@@ -1,0 +1,253 @@
+"""The paper's grasping-in-clutter protocol (Sec. 5.2), end to end in simulation: `make run`.
+
+For each seed: N0 demonstrations without noise (shared by all methods, as in the paper), a fit
+on ~80% of them and Sigma_hat on the held-out rest; then per method N1 more demonstrations
+through the same graph, differing only in the injector's mode, a fit on all N0 + N1, and an
+evaluation where the policy alone drives the sim from start seeds disjoint from every
+training seed. The methods (config/methods.yaml): BC (no noise), DART alpha=3 and alpha=6
+(relative: 3 and 6 times Sigma_hat_1), isotropic (DART alpha=3's trace, no shape), DAgger
+(beta=0.5, retrained by the trainer node after every demonstration) and DAgger-B (beta=0.5,
+the round-1 policy throughout).
+
+    ros2 run dart_bringup experiment --profile quick       # make run: minutes
+    ros2 run dart_bringup experiment --profile paper       # 10 + 30 demos, 20 starts, 3 seeds
+    ros2 run dart_bringup experiment --profile quick --config my.yaml   # some fields changed
+
+Writes runs/<timestamp>/ (relative to the working directory): results.json, report.md and
+its plots (see report.py), data/ (every session), ckpt/ (every fit) and logs/ (every node).
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from dart_bringup.config import METHODS, ConfigError, Method, Profile, load_profile, seeds_of
+from dart_bringup.graphs import (
+    STOP_FIRST,
+    SessionSpec,
+    collection_graph,
+    dagger_nodes,
+    evaluation_graph,
+    image_listeners,
+    recorded_topics,
+)
+from dart_bringup.launch import free_domain
+from dart_bringup.probe import Driver, run_graph
+from dart_bringup.report import write_report
+from dart_interface.manifest import read_manifest
+from dart_trainer.dataset import load_session
+from dart_trainer.offline import RoundResult, train_round
+from dart_trainer.training import TrainConfig
+
+ZERO_SIGMA = [0.0] * 9
+EPISODE_TIMEOUT = 600.0  # s: one episode of the slowest phase on a loaded machine
+
+
+class Experiment:
+    """Runs the protocol's phases through the graph and collects one results row per method
+    and seed in `results`."""
+
+    def __init__(self, profile: Profile, out: Path, log=print):
+        self.profile, self.out, self.log = profile, Path(out), log
+        self.methods = METHODS.select(profile.methods)
+        self.results = []
+
+    def session(self, name: str) -> SessionSpec:
+        return SessionSpec(self.out / "data", name)
+
+    def run_phase(self, session: SessionSpec, specs, episodes: int, after_episode=None):
+        """Run `episodes` episodes through the graph `specs`: (the manifest, wall seconds).
+
+        `after_episode(driver, k)` runs after each episode, before the next reset.
+        """
+        start = time.monotonic()
+        injector = [spec.params for spec in specs if spec.executable == "injector"]
+        with (
+            free_domain() as domain,
+            run_graph(
+                specs,
+                domain=domain,
+                log_dir=self.out / "logs" / session.name,
+                stop_first=STOP_FIRST,
+            ) as driver,
+        ):
+            # The injector's Sigma, latched (every bag records it); none in evaluation.
+            driver.publish_sigma(injector[0]["sigma"] if injector else ZERO_SIGMA)
+            driver.wait_ready(
+                image_listeners(specs),
+                recorded_topics(specs),
+                trainer=any(spec.executable == "trainer" for spec in specs),
+            )
+            for k in range(episodes):
+                driver.run_episode(k, EPISODE_TIMEOUT)
+                if after_episode is not None:
+                    after_episode(driver, k)
+            driver.wait_closed(session.dir, episodes)
+        return read_manifest(session.dir), time.monotonic() - start
+
+    def fit(self, sessions, out: Path, heldout: float, seed: int, **kwargs) -> RoundResult:
+        config = TrainConfig(epochs=self.profile.epochs, seed=seed, progress=False)
+        return train_round(
+            [s.dir for s in sessions], out, heldout_fraction=heldout, train_config=config, **kwargs
+        )
+
+    def evaluate(self, method: Method, checkpoint: str, seed: int) -> dict:
+        session = self.session(f"eval_{method.id}_s{seed}")
+        specs = evaluation_graph(
+            session,
+            seed=seeds_of(seed, "eval"),
+            horizon=self.profile.horizon,
+            checkpoint=checkpoint,
+        )
+        manifest, wall_s = self.run_phase(session, specs, self.profile.evaluations)
+        # The robot's own distribution: the expert's labels on the states the policy visits.
+        data = load_session(session.dir)
+        if not len(data):
+            raise RuntimeError(f"{session.name}: no (image, label, command) to score the policy "
+                               f"on: {data.report.summary()}")  # fmt: skip
+        if data.report.total["nonfinite"]:
+            self.log(f"{session.name}: pairs with NaN left out of the loss: "
+                     f"{data.report.summary()}")  # fmt: skip
+        return {
+            "successes": sum(e.success for e in manifest.episodes),
+            "trials": len(manifest.episodes),
+            "robot_loss": float(np.mean((data.executed - data.labels) ** 2)),  # as the fit's MSE
+            "wall_s": wall_s,
+        }
+
+    def run_seed(self, seed: int) -> None:
+        p = self.profile
+        initial = self.session(f"initial_s{seed}")
+        self.log(f"[seed {seed}] {p.demos_initial} demonstrations without noise")
+        specs = collection_graph(
+            initial,
+            seed=seeds_of(seed, "initial"),
+            horizon=p.horizon,
+            injector={"mode": "none", "sigma": ZERO_SIGMA},
+        )
+        m0, wall0 = self.run_phase(initial, specs, p.demos_initial)
+        round1 = self.fit([initial], self.out / "ckpt" / f"round1_s{seed}", 0.2, seed)
+        sigma_hat = np.asarray(round1.sigma_hat)
+        self.log(f"[seed {seed}] Sigma_hat_1 diag {np.diag(sigma_hat).round(6).tolist()}")
+        for method in self.methods:
+            self.log(f"[seed {seed}] {method.label}: {p.demos_more} more demonstrations "
+                     f"({method.mode})")  # fmt: skip
+            row = self.run_method(method, seed, initial, round1)
+            row["demos"] += len(m0.episodes)
+            row["collect_wall_s"] += wall0
+            self.results.append(row)
+            self.log(f"[seed {seed}] {method.label}: {row['successes']}/{row['trials']} "
+                     f"successes on held-out starts")  # fmt: skip
+
+    def run_method(self, method: Method, seed: int, initial: SessionSpec, round1) -> dict:
+        """One method's demonstrations, final fit and evaluation: its results row, counting
+        only its own demonstrations and their collection time."""
+        session = self.session(f"{method.id}_s{seed}")
+        sigma = method.sigma(round1.sigma_hat)
+        train_wall = [round1.train_wall_s]
+        extra, after = [], None
+        if method.retrain == "every":  # DAgger: the trainer node refits after each demo
+            trainer = {
+                "sessions": [str(initial.dir), str(session.dir)],
+                "out_dir": str(self.out / "ckpt" / f"{session.name}_trainer"),
+                "heldout_fraction": 0.0,
+                "epochs": self.profile.epochs,
+                "seed": seed,  # rounds only on dart/trainer/train (no train_after)
+            }
+            extra = dagger_nodes(round1.checkpoint, trainer)
+            after = self._retrain_after(session, train_wall)
+        elif method.needs_policy:  # DAgger-B: the round-1 policy throughout
+            extra = dagger_nodes(round1.checkpoint)
+        injector = {"mode": method.mode, "sigma": sigma, "beta": method.beta}
+        specs = collection_graph(
+            session, seed=seeds_of(seed, "more"), horizon=self.profile.horizon,
+            injector=injector, extra=extra,
+        )  # fmt: skip
+        m1, wall1 = self.run_phase(session, specs, self.profile.demos_more, after)
+        final = self.fit(
+            [initial, session],
+            self.out / "ckpt" / f"{session.name}_final",
+            0.0,
+            seed,
+            sigma_history=[np.reshape(sigma, (3, 3))],
+        )
+        train_wall.append(final.train_wall_s)
+        return {
+            "method": method.label,
+            "method_id": method.id,
+            "seed": seed,
+            "demos": len(m1.episodes),
+            **self.evaluate(method, final.checkpoint, seed),
+            "supervisor_success": sum(e.success for e in m1.episodes),
+            "supervisor_episodes": len(m1.episodes),
+            # The validation loss, or without validation (the final fit) the training loss.
+            "supervisor_loss": final.train_loss if final.val_loss is None else final.val_loss,
+            "train_wall_s": sum(train_wall),
+            "retrains": len(train_wall),
+            "collect_wall_s": wall1,
+            "sigma_hat": round1.sigma_hat,
+            "sigma": sigma,
+        }
+
+    @staticmethod
+    def _retrain_after(session: SessionSpec, train_wall: list):
+        """After DAgger demonstration k: once the recorder closed it, a trainer round on
+        everything so far, and the policy on its checkpoint before the next reset."""
+
+        def after(driver: Driver, k: int) -> None:
+            driver.wait_closed(session.dir, k + 1, timeout=30)
+            checkpoint = driver.retrain()
+            round_json = json.loads((Path(checkpoint) / "round.json").read_text())
+            train_wall.append(round_json["train_wall_s"])
+
+        return after
+
+
+def results_json(name: str, profile: Profile, results: list) -> dict:
+    return {"profile": name, **profile.to_dict(), "results": results}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="experiment", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--profile", default="quick",
+                        help="a profile of dart_bringup/config/profiles.yaml: paper, quick or "
+                        "debug (default: quick)")  # fmt: skip
+    parser.add_argument("--config", type=Path, metavar="YAML",
+                        help="a YAML file of Profile fields laid over --profile (e.g. "
+                        "'epochs: 5' or 'methods: [bc, dart3]')")  # fmt: skip
+    parser.add_argument("--seeds", type=int, nargs="+", help="override the profile's seeds")
+    parser.add_argument("--out", type=Path, help="output directory (default: runs/<timestamp>)")
+    args = parser.parse_args(argv)
+    try:
+        profile = load_profile(args.profile, args.config)
+        if args.seeds:
+            profile = profile.override({"seeds": args.seeds}, source="--seeds")
+        METHODS.select(profile.methods)
+    except ConfigError as err:
+        parser.error(str(err))
+    name = args.profile + (f" + {args.config.name}" if args.config else "")
+    out = args.out or Path("runs") / time.strftime("%Y%m%d_%H%M%S")
+    if out.exists():
+        print(f"experiment: {out} exists already; pass another --out", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True)
+    started = time.monotonic()
+    experiment = Experiment(profile, out)
+    for seed in profile.seeds:
+        experiment.run_seed(seed)
+    (out / "results.json").write_text(
+        json.dumps(results_json(name, profile, experiment.results), indent=2)
+    )
+    report = write_report(out, name, profile, experiment.results, wall_s=time.monotonic() - started)
+    print(f"\n{report.read_text()}\nreport: {report}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

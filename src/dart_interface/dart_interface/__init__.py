@@ -1,0 +1,8 @@
+"""The DART teleop interface contract (docs/interface.md) as code.
+
+The ground every other package stands on: topic and service names (`names`), QoS profiles
+(`qos`), the action vector and its limits (`actions`), Sigma and its validation (`sigma`),
+message <-> array conversions (`messages`), the status messages (`status`), the session
+manifest (`manifest`), parameter tables (`params`) and the node main loop (`node_main`).
+No MuJoCo, no torch.
+"""

@@ -1,0 +1,99 @@
+"""The `main` of every node: `--help`, build, spin, shut down cleanly.
+
+    def main(args=None):
+        return run_node(Injector, "injector", args, params=PARAMS, doc=__doc__)
+
+`-h`/`--help` (before any `--ros-args`) prints the node's description and parameter table and
+exits 0 without starting anything. Ctrl-C and SIGTERM only ask for a stop, taken between
+callbacks: rclpy's own handler would raise KeyboardInterrupt wherever Python is, in the middle
+of a bag write or close too, and leave the recorder's bags half closed. Invalid start-up
+parameters (ValueError or rclpy's ParameterException from the node's constructor) exit 2 with
+the reason on stderr: a node running with settings other than the ones asked for would record
+mislabelled data. A node that steps on its own (replay) passes `step`: called after every
+spin, it returns the next spin's timeout, or None once the node is done (exit 0).
+"""
+
+import signal
+import sys
+import threading
+from collections.abc import Callable, Sequence
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.signals import SignalHandlerOptions
+
+from dart_interface.params import ParamSpec, help_text
+
+RCLError = rclpy_implementation.RCLError
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+POLL = 0.1  # s: the longest a stop request waits for the executor to come back
+
+__all__ = ["RCLError", "asks_for_help", "run_node"]
+
+
+def asks_for_help(argv: Sequence[str]) -> bool:
+    """`-h` or `--help` among the arguments before `--ros-args`."""
+    own = list(argv)
+    if "--ros-args" in own:
+        own = own[: own.index("--ros-args")]
+    return "-h" in own or "--help" in own
+
+
+def usage(name: str, params: Sequence[ParamSpec] = (), doc: str | None = None) -> str:
+    head = (doc or "").strip().splitlines()[:1]
+    lines = [f"usage: {name} [--ros-args -p NAME:=VALUE ... -r FROM:=TO ...]", *head]
+    if params:
+        lines += ["", help_text(params)]
+    return "\n".join(lines)
+
+
+def run_node(
+    factory,
+    name: str,
+    args=None,
+    *,
+    params: Sequence[ParamSpec] = (),
+    doc: str | None = None,
+    step: Callable | None = None,
+) -> int:
+    """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0)."""
+    argv = sys.argv[1:] if args is None else list(args)
+    if asks_for_help(argv):
+        print(usage(name, params, doc))
+        return 0
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = factory()
+    except (ValueError, ParameterException) as err:
+        print(f"{name}: invalid start-up parameters: {err}", file=sys.stderr)
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    timeout = POLL
+    try:
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=timeout)
+            if step is not None:
+                timeout = step(node, executor)
+                if timeout is None:
+                    break
+                timeout = min(timeout, POLL)
+    except ExternalShutdownException:
+        pass
+    except RCLError:
+        if rclpy.ok():  # else the context was shut down under the executor: a clean stop
+            raise
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0

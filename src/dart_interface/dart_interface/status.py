@@ -1,0 +1,158 @@
+"""The status messages of the contract as dataclasses: hsr/episode, dart/recorder/status and
+dart/trainer/status.
+
+Both travel as diagnostic_msgs/DiagnosticStatus with string key/values. `from_msg` takes a
+live rclpy message or one deserialised from a bag by rosbags (anything with `.message` and
+`.values` of `.key`/`.value`), and raises ValueError naming the key and the expected value.
+"""
+
+from dataclasses import dataclass, field, fields
+
+__all__ = ["EpisodeStatus", "RecorderStatus", "TrainerStatus"]
+
+
+def _values(msg) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.values}
+
+
+def _int(values: dict, key: str, default=None) -> int:
+    raw = values.get(key)
+    if raw is None:
+        if default is None:
+            raise ValueError(f"hsr/episode lacks the value {key!r} (an integer)")
+        return default
+    try:
+        return int(raw)
+    except ValueError:
+        raise ValueError(f"hsr/episode value {key!r} must be an integer; got {raw!r}") from None
+
+
+def _bool(values: dict, key: str) -> bool:
+    raw = values.get(key, "false")
+    if raw not in ("true", "false"):
+        raise ValueError(f"hsr/episode value {key!r} must be 'true' or 'false'; got {raw!r}")
+    return raw == "true"
+
+
+@dataclass(frozen=True)
+class EpisodeStatus:
+    """One hsr/episode message: where the sim's current episode stands."""
+
+    episode: int
+    stamp: int  # ns: sim time of the observation this status follows (routes stamped data)
+    start_stamp: int  # ns: stamp of the episode's first observation
+    seed: int = -1
+    step: int = 0
+    done: bool = False
+    success: bool = False
+    goal_visible: bool = False
+    path_clear: bool = False
+    goal_pixels: int = 0
+
+    @property
+    def message(self) -> str:
+        if not self.done:
+            return "running"
+        return "success" if self.success else "horizon reached"
+
+    def to_msg(self):
+        """A diagnostic_msgs/DiagnosticStatus (imported here: reading needs no ROS)."""
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        values = [KeyValue(key=f.name, value=_text(getattr(self, f.name))) for f in fields(self)]
+        return DiagnosticStatus(
+            level=DiagnosticStatus.OK,
+            name="hsr/episode",
+            message=self.message,
+            hardware_id="hsr_sim",
+            values=values,
+        )
+
+    @classmethod
+    def from_msg(cls, msg) -> "EpisodeStatus":
+        v = _values(msg)
+        stamp = _int(v, "stamp")
+        return cls(
+            episode=_int(v, "episode"),
+            stamp=stamp,
+            start_stamp=min(_int(v, "start_stamp", stamp), stamp),
+            seed=_int(v, "seed", -1),
+            step=_int(v, "step", 0),
+            done=_bool(v, "done"),
+            success=_bool(v, "success"),
+            goal_visible=_bool(v, "goal_visible"),
+            path_clear=_bool(v, "path_clear"),
+            goal_pixels=_int(v, "goal_pixels", 0),
+        )
+
+
+def _text(value) -> str:
+    return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+@dataclass(frozen=True)
+class RecorderStatus:
+    """dart/recorder/status: publishers matched per recorded topic, and whether it records."""
+
+    matched: dict = field(default_factory=dict)  # resolved topic -> matched publishers
+    stopped: str | None = None  # why recording stopped for good; None while recording
+
+    @property
+    def message(self) -> str:
+        return self.stopped or "recording"
+
+    def to_msg(self):
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        msg = DiagnosticStatus(name="recorder", message=self.message)
+        msg.values = [KeyValue(key=t, value=str(n)) for t, n in self.matched.items()]
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg) -> "RecorderStatus":
+        matched = {}
+        for key, value in _values(msg).items():
+            try:
+                matched[key] = int(value)
+            except ValueError:
+                raise ValueError(
+                    f"dart/recorder/status value for {key!r} must be an integer; got {value!r}"
+                ) from None
+        return cls(matched, None if msg.message == "recording" else msg.message)
+
+
+TRAINER_STATES = ("idle", "training", "done", "failed")
+
+
+@dataclass(frozen=True)
+class TrainerStatus:
+    """dart/trainer/status: the trainer's latest round and how it stands."""
+
+    round: int = 0  # 0 before the first round
+    state: str = "idle"  # one of TRAINER_STATES
+    message: str = ""  # what it trains on, how it ended, or why it failed
+    checkpoint: str = ""  # the round's checkpoint directory, once done
+
+    def __post_init__(self):
+        if self.state not in TRAINER_STATES:
+            raise ValueError(f"state must be one of {list(TRAINER_STATES)}; got {self.state!r}")
+
+    def to_msg(self):
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        level = DiagnosticStatus.ERROR if self.state == "failed" else DiagnosticStatus.OK
+        msg = DiagnosticStatus(level=level, name="trainer", message=self.message)
+        msg.values = [KeyValue(key="round", value=str(self.round)),
+                      KeyValue(key="state", value=self.state),
+                      KeyValue(key="checkpoint", value=self.checkpoint)]  # fmt: skip
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg) -> "TrainerStatus":
+        v = _values(msg)
+        try:
+            number = int(v.get("round", "0"))
+        except ValueError:
+            raise ValueError(f"dart/trainer/status value 'round' must be an integer; "
+                             f"got {v['round']!r}") from None  # fmt: skip
+        return cls(number, v.get("state", "idle"), msg.message, v.get("checkpoint", ""))

@@ -1,0 +1,161 @@
+"""The protocol config: profiles and methods from YAML, validated; one registry, one seed
+scheme for the graph experiment and the in-process screen."""
+
+import subprocess
+from dataclasses import replace
+
+import pytest
+import yaml
+
+from dart_bringup import experiment, screen
+from dart_bringup.config import (
+    CONFIG_DIR,
+    METHODS,
+    ConfigError,
+    Method,
+    MethodRegistry,
+    Profile,
+    load_profile,
+    load_profiles,
+    seeds_of,
+    start_seeds,
+)
+
+
+def test_the_shipped_profiles_keep_their_sizes():
+    profiles = load_profiles()
+    assert sorted(profiles) == ["debug", "paper", "quick"]
+    paper, quick = profiles["paper"], profiles["quick"]
+    assert (paper.demos_initial, paper.demos_more, paper.evaluations) == (10, 30, 20)
+    assert (paper.seeds, paper.epochs, paper.horizon) == ((0, 1, 2), 30, 120)
+    assert (quick.demos_initial, quick.demos_more, quick.evaluations) == (4, 8, 8)
+    assert (quick.seeds, quick.epochs, quick.horizon) == ((0,), 12, 120)
+    assert paper.methods == ("bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b")
+
+
+def test_a_profile_survives_a_yaml_round_trip(tmp_path):
+    profile = replace(load_profile("quick"), seeds=(3, 4), methods=("bc", "dart6"))
+    path = tmp_path / "profiles.yaml"
+    path.write_text(yaml.safe_dump({"mine": profile.to_dict()}))
+    assert load_profile("mine", path=path) == profile
+
+
+def test_methods_come_from_the_shipped_yaml_with_their_labels():
+    assert METHODS.ids() == ["bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b"]
+    labels = [m.label for m in METHODS]
+    assert labels == ["BC", "DART (alpha=3)", "DART (alpha=6)", "Isotropic", "DAgger", "DAgger-B"]
+    assert METHODS["dart6"].sigma([[1.0, 0, 0], [0, 2.0, 0], [0, 0, 3.0]])[::4] == [6, 12, 18]
+    assert METHODS["bc"].sigma([[1.0, 0, 0], [0, 1, 0], [0, 0, 1]]) == [0.0] * 9
+    assert [m.id for m in METHODS if m.needs_policy] == ["dagger", "dagger_b"]
+    assert (METHODS["dagger"].retrain, METHODS["dagger_b"].retrain) == ("every", "rounds")
+    assert (CONFIG_DIR / "methods.yaml").is_file()
+
+
+def test_an_override_changes_only_its_fields(tmp_path):
+    override = tmp_path / "my.yaml"
+    override.write_text("epochs: 5\nseeds: [7]\n")
+    quick, mine = load_profile("quick"), load_profile("quick", override)
+    assert (mine.epochs, mine.seeds) == (5, (7,))
+    assert replace(mine, epochs=quick.epochs, seeds=quick.seeds) == quick
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"epoch": 5}, r"unknown profile field\(s\) \['epoch'\]"),
+        ({"epochs": 0}, "epochs must be an integer >= 1; got 0"),
+        ({"demos_initial": 1}, r"demos_initial must be an integer in \[2, 1000\]; got 1"),
+        ({"seeds": []}, "seeds must be a non-empty list"),
+        ({"seeds": [0, 90]}, r"seeds entry must be an integer in \[0, 89\]; got 90"),
+        ({"horizon": "long"}, "horizon must be an integer"),
+        ({"methods": ["bc", "bc"]}, "methods must not repeat an entry"),
+    ],
+)
+def test_a_bad_override_is_refused_naming_the_file_and_field(tmp_path, data, message):
+    override = tmp_path / "bad.yaml"
+    override.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=message) as err:
+        load_profile("quick", override)
+    assert str(override) in str(err.value)
+
+
+def test_a_profile_missing_a_field_is_refused(tmp_path):
+    path = tmp_path / "profiles.yaml"
+    path.write_text(yaml.safe_dump({"short": {"demos_initial": 3}}))
+    with pytest.raises(ConfigError, match=r"profile 'short': missing profile field\(s\) \['de"):
+        load_profiles(path)
+    path.write_text(yaml.safe_dump({"short": load_profile("debug").to_dict()}))
+    with pytest.raises(ConfigError, match=r"profile must be one of \['short'\]; got 'quick'"):
+        load_profile("quick", path=path)
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"mode": "gaussian"}, "alpha must be a number > 0 for mode gaussian; got None"),
+        ({"mode": "none", "alpha": 3.0}, "alpha applies to gaussian and isotropic only"),
+        ({"mode": "noisy"}, r"mode must be one of \['none', 'gaussian', 'isotropic', 'dagger'\]"),
+        ({"mode": "dagger"}, r"retrain must be one of \['every', 'rounds'\]"),
+        ({"mode": "dagger", "retrain": "every", "beta": 2}, r"beta must be a number in \[0, 1\]"),
+        ({"mode": "none", "retrain": "every"}, "retrain applies to mode dagger only"),
+        ({"mode": "none", "id": "BC"}, "id must be lowercase"),
+        ({"mode": "none", "colour": "red"}, r"unknown method field\(s\) \['colour'\]"),
+    ],
+)
+def test_a_bad_method_is_refused_naming_the_field(fields, message):
+    with pytest.raises(ConfigError, match=message):
+        Method.from_dict({"id": "m", "label": "M", **fields})
+
+
+def test_the_registry_refuses_a_second_registration():
+    registry = MethodRegistry()
+    registry.register(Method("bc", "BC", "none"))
+    with pytest.raises(ConfigError, match="method 'bc' is registered twice"):
+        registry.register(Method("bc", "Another BC", "none"))
+    with pytest.raises(ConfigError, match="method label 'BC' is registered twice"):
+        registry.register(Method("bc2", "BC", "none"))
+    with pytest.raises(ConfigError, match=r"methods: unknown method 'dart9'; known: \['bc'\]"):
+        registry.select(["bc", "dart9"])
+
+
+def test_a_methods_file_with_a_duplicate_is_refused(tmp_path):
+    path = tmp_path / "methods.yaml"
+    path.write_text(yaml.safe_dump([{"id": "bc", "label": "BC", "mode": "none"}] * 2))
+    with pytest.raises(ConfigError, match=f"{path}: method 'bc' is registered twice"):
+        MethodRegistry.from_yaml(path)
+
+
+def test_experiment_and_screen_use_the_same_start_seeds():
+    assert [seeds_of(s, p) for s in (0, 2) for p in ("initial", "more", "eval")] == [
+        0, 1000, 900_000, 20_000, 21_000, 920_000,
+    ]  # fmt: skip
+    assert start_seeds(1, "eval", 3) == [910_000, 910_001, 910_002]
+    # Both import the one scheme, not a copy of it.
+    assert experiment.seeds_of is seeds_of and screen.start_seeds is start_seeds
+    # Every phase of every allowed seed is disjoint from every other.
+    profile = load_profile("paper")
+    starts = [
+        set(start_seeds(s, phase, n))
+        for s in range(90)
+        for phase, n in (("initial", 1000), ("more", 9000), ("eval", profile.evaluations))
+    ]
+    assert sum(map(len, starts)) == len(set().union(*starts))
+
+
+def test_screen_and_experiment_refuse_a_bad_config_before_running(tmp_path):
+    override = tmp_path / "bad.yaml"
+    override.write_text("epochs: -1\n")
+    for command in ("experiment", "screen"):
+        run = subprocess.run(
+            ["ros2", "run", "dart_bringup", command, "--config", str(override), "--out",
+             str(tmp_path / command)],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert run.returncode == 2, run.stderr
+        assert f"{override}: epochs must be an integer >= 1; got -1" in run.stderr
+    assert not (tmp_path / "experiment").exists()
+
+
+def test_profile_dataclass_checks_types_directly():
+    with pytest.raises(ConfigError, match="evaluations must be an integer"):
+        Profile(3, 2, True, (0,), 1)

@@ -1,0 +1,152 @@
+"""The contract package: names, status messages, the manifest, parameter tables, the registry."""
+
+import importlib.metadata
+import json
+import subprocess
+import sys
+
+import pytest
+
+from dart_interface import names, supervisors
+from dart_interface.manifest import (
+    EpisodeRecord,
+    Manifest,
+    ManifestError,
+    read_manifest,
+    write_manifest,
+)
+from dart_interface.params import ParamSpec, help_text
+from dart_interface.status import EpisodeStatus, RecorderStatus, TrainerStatus
+
+
+def test_names_are_relative_but_the_clock_and_resolve_in_a_namespace():
+    relative = [v for k, v in vars(names).items() if k.isupper() and isinstance(v, str)]
+    assert [v for v in relative if v.startswith("/")] == ["/clock"]
+    assert names.resolve(names.IMAGE, "/robot2") == "/robot2/hsr/head_camera/image_raw"
+    assert names.resolve(names.IMAGE) == "/hsr/head_camera/image_raw"
+    assert names.resolve(names.CLOCK, "/robot2") == "/clock"
+
+
+def test_namespace_of_finds_the_graphs_namespace_or_says_why_not():
+    topics = ["/robot2/hsr/head_camera/image_raw", "/robot2/hsr/cmd_vel", "/clock"]
+    assert names.namespace_of(topics) == "/robot2"
+    assert names.namespace_of(["/hsr/head_camera/image_raw"]) == "/"
+    assert names.namespace_of(["/clock"], default="/") == "/"
+    with pytest.raises(ValueError, match=r"no topic named \.\.\./hsr/head_camera/image_raw"):
+        names.namespace_of(["/clock"])
+    with pytest.raises(ValueError, match=r"several namespaces \['/a', '/b'\]"):
+        names.namespace_of(["/a/hsr/head_camera/image_raw", "/b/hsr/head_camera/image_raw"])
+
+
+def test_episode_status_round_trips_through_its_message():
+    status = EpisodeStatus(episode=3, stamp=10**9 + 5, start_stamp=10**9, seed=7, step=12,
+                           done=True, success=True, goal_visible=True, goal_pixels=140)  # fmt: skip
+    msg = status.to_msg()
+    values = {kv.key: kv.value for kv in msg.values}
+    assert values["done"] == "true" and values["path_clear"] == "false" and values["step"] == "12"
+    assert msg.message == "success" and msg.name == "hsr/episode"
+    assert EpisodeStatus.from_msg(msg) == status
+
+
+@pytest.mark.parametrize(
+    ("values", "error"),
+    [
+        ({"stamp": "5"}, r"lacks the value 'episode' \(an integer\)"),
+        ({"episode": "x", "stamp": "5"}, r"'episode' must be an integer; got 'x'"),
+        ({"episode": "1", "stamp": "5", "done": "yes"}, r"'done' must be 'true' or 'false'"),
+    ],
+)
+def test_a_bad_episode_status_names_the_value(values, error):
+    msg = EpisodeStatus(0, 0, 0).to_msg()
+    msg.values = [type(msg.values[0])(key=k, value=v) for k, v in values.items()]
+    with pytest.raises(ValueError, match=error):
+        EpisodeStatus.from_msg(msg)
+
+
+def test_a_status_without_start_stamp_starts_at_its_stamp():
+    msg = EpisodeStatus(0, 0, 0).to_msg()
+    msg.values = [type(msg.values[0])(key=k, value=v) for k, v in (("episode", "2"),
+                                                                   ("stamp", "40"))]  # fmt: skip
+    assert EpisodeStatus.from_msg(msg).start_stamp == 40
+
+
+def test_recorder_status_round_trips():
+    status = RecorderStatus({"/hsr/cmd_vel": 1, "/hsr/episode": 0}, stopped=None)
+    assert RecorderStatus.from_msg(status.to_msg()) == status
+    stopped = RecorderStatus({}, stopped="disk space low")
+    assert RecorderStatus.from_msg(stopped.to_msg()).stopped == "disk space low"
+
+
+def test_the_manifest_has_one_writer_and_one_reader(tmp_path):
+    manifest = Manifest(session="s", storage="mcap")
+    manifest.put(EpisodeRecord(episode=1, dir="episode_0001", status="complete", steps=9))
+    manifest.put(EpisodeRecord(episode=0, dir="episode_0000"))
+    manifest.put(EpisodeRecord(episode=1, dir="episode_0001", status="repaired", steps=10))
+    write_manifest(tmp_path, manifest)
+    back = read_manifest(tmp_path)
+    assert back == manifest and [e.episode for e in back.episodes] == [0, 1]
+    assert [e.dir for e in back.loadable()] == ["episode_0001"] and back.record(1).steps == 10
+    assert not list(tmp_path.glob(".*.tmp"))  # written atomically through a temporary file
+
+
+@pytest.mark.parametrize(
+    ("text", "error"),
+    [
+        ("{not json", r"manifest\.json: unreadable manifest"),
+        (json.dumps({"session": "s", "episodes": [], "colour": 1}), r"unknown manifest keys"),
+        (json.dumps({"session": "s", "episodes": [{"episode": 0}]}), r"lacks \['dir'\]"),
+        (json.dumps({"session": "s", "episodes": [{"episode": 0, "dir": "e", "status": "ok"}]}),
+         r"status must be one of \['recording', 'complete'"),
+    ],
+)  # fmt: skip
+def test_a_bad_manifest_is_refused_naming_the_file_and_field(tmp_path, text, error):
+    (tmp_path / "manifest.json").write_text(text)
+    with pytest.raises(ManifestError, match=error):
+        read_manifest(tmp_path)
+
+
+def test_a_missing_manifest_says_it_is_not_a_session(tmp_path):
+    with pytest.raises(ManifestError, match="no such manifest; not a recording session"):
+        read_manifest(tmp_path)
+
+
+def test_param_specs_describe_themselves():
+    spec = ParamSpec("mode", "none", "noise model", choices=("none", "gaussian"))
+    assert spec.check("gaussian") is None
+    assert spec.check("gauss") == "mode must be one of ['none', 'gaussian']; got 'gauss'"
+    ranged = ParamSpec("beta", 0.5, "mixing", low=0.0, high=1.0, read_only=True)
+    assert ranged.descriptor().floating_point_range[0].to_value == 1.0
+    assert ParamSpec("n", 3, "count", low=1, high=9).descriptor().integer_range[0].from_value == 1
+    text = help_text([spec, ranged])
+    assert "one of none, gaussian" in text and "in [0.0, 1.0]; fixed at start" in text
+
+
+def test_the_registry_lists_the_sims_expert_without_importing_it():
+    code = ("import sys; from dart_interface.supervisors import supervisor_names; "
+            "import dart_teleop.teleop; print(supervisor_names()); "
+            "print('hsr_sim' in sys.modules, 'mujoco' in sys.modules)")  # fmt: skip
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split("\n")[:2] == ["['algorithmic']", "False False"]
+    assert supervisors.load_supervisor("algorithmic").__name__ == "ExpertSource"
+
+
+def test_the_registry_refuses_unknown_and_duplicate_sources(monkeypatch):
+    with pytest.raises(supervisors.SupervisorError, match=r"one of \['algorithmic'\]; got 'kb'"):
+        supervisors.load_supervisor("kb")
+    twice = [
+        importlib.metadata.EntryPoint("x", "a.b:C", names.SUPERVISOR_GROUP),
+        importlib.metadata.EntryPoint("x", "d.e:F", names.SUPERVISOR_GROUP),
+    ]
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: twice)
+    with pytest.raises(supervisors.SupervisorError, match=r"'x' is registered twice: a\.b:C and"):
+        supervisors.supervisor_names()
+
+
+def test_trainer_status_round_trips_and_refuses_an_unknown_state():
+    done = TrainerStatus(2, "done", "done in 3.1 s", "/runs/round_02")
+    assert TrainerStatus.from_msg(done.to_msg()) == done
+    failed = TrainerStatus(3, "failed", "no episodes to load")
+    assert failed.to_msg().level == failed.to_msg().ERROR
+    with pytest.raises(ValueError, match=r"state must be one of \['idle', 'training'"):
+        TrainerStatus(1, "sleeping")
