@@ -19,9 +19,10 @@ import sys
 import time
 from pathlib import Path
 
+from dart_bringup.driver import run_graph
 from dart_bringup.graphs import STOP_FIRST, SessionSpec, collection_graph
 from dart_bringup.launch import ChildDied, free_domain
-from dart_bringup.probe import run_graph
+from dart_interface.actions import MAX_ANGULAR, MAX_LINEAR
 from dart_interface.manifest import ManifestError, read_manifest
 from dart_teleop.noise import NOISE_MODES
 
@@ -45,8 +46,8 @@ def parser() -> argparse.ArgumentParser:
     add = p.add_argument
     add("--episodes", type=_at_least_one, default=3, help="episodes to record (>= 1; default 3)")
     add("--source", default="algorithmic",
-        help="the teleop's supervisor source: algorithmic (the sim's expert), keyboard, joy "
-        "or another registered one (default algorithmic)")  # fmt: skip
+        help="the teleop's supervisor source, a registered one (dart_interface.supervisors): "
+        "algorithmic is the sim's expert (default)")  # fmt: skip
     add("--mode", default="gaussian", choices=MODES, help="the injector's noise mode")
     add("--sigma", nargs=9, type=float, default=[4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4],
         metavar="S", help="Sigma, 9 values row-major over [vx, vy, wz] (gaussian, isotropic); "
@@ -54,8 +55,9 @@ def parser() -> argparse.ArgumentParser:
     add("--beta", type=float, default=0.5, help="dagger mixing probability (injector param)")
     add("--epsilon", type=float, default=0.1, help="epsilon_greedy: probability of a random "
         "other action")  # fmt: skip
-    add("--max-linear", type=float, default=0.2, help="m/s: the executed command's limit")
-    add("--max-angular", type=float, default=0.2, help="rad/s: the executed command's limit")
+    add("--max-linear", type=float, default=MAX_LINEAR, help="m/s: the executed command's limit")
+    add("--max-angular", type=float, default=MAX_ANGULAR,
+        help="rad/s: the executed command's limit")  # fmt: skip
     add(
         "--seed",
         type=int,

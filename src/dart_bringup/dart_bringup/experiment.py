@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from dart_bringup.config import METHODS, ConfigError, Method, Profile, load_profile, seeds_of
+from dart_bringup.driver import Driver, run_graph
 from dart_bringup.graphs import (
     STOP_FIRST,
     SessionSpec,
@@ -36,7 +37,6 @@ from dart_bringup.graphs import (
     recorded_topics,
 )
 from dart_bringup.launch import free_domain
-from dart_bringup.probe import Driver, run_graph
 from dart_bringup.report import write_report
 from dart_interface.manifest import read_manifest
 from dart_trainer.dataset import load_session

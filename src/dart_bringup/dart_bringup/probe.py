@@ -6,17 +6,15 @@ launch scripts share for it.
   EpisodeProbe   + hsr/episode statuses, the recorder's status, hsr/reset
   SimProbe       + everything a sim publishes, by stamp; answers observations like a teleop
   InjectorProbe  feeds labels to an injector and collects what it executed; sets Sigma
-  Driver         runs episodes of a launched graph: waits for it to connect, resets, waits for
-                 the recorder to close what it recorded, retrains through the trainer node
-  run_graph      starts a graph and yields its Driver; stops every node on the way out
+
+The Driver of launched graphs (collect, the experiment) stands on EpisodeProbe in
+dart_bringup.driver.
 
 Labels are stamped with distinct stamps, so each executed command is matched to its label by
 stamp, as the contract says.
 """
 
-import contextlib
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -26,17 +24,15 @@ from rcl_interfaces.srv import GetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from dart_bringup.launch import Graph, spin_until
+from dart_bringup.launch import spin_until
 from dart_interface import names, qos
-from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import action_to_twist, sigma_to_msg, twist_to_action
-from dart_interface.status import EpisodeStatus, RecorderStatus, TrainerStatus
+from dart_interface.status import EpisodeStatus, RecorderStatus
 
 # Deep enough that a probe never drops what it counts.
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -235,10 +231,11 @@ class SimProbe(EpisodeProbe):
         )
 
     def feed_labels(self, publisher, steps: int, timeout: float = 30.0) -> None:
-        """Act as the teleop: answer `steps` observations with a small forward label.
+        """Act as the teleop: answer `steps` new observations with a small forward label.
 
-        A label lost before the injector matched the publisher is sent again when the sim
-        resends its unanswered observation (same stamp).
+        A label lost on the way (before the injector matched the publisher, say) is sent again
+        every 1.5 s until the sim publishes its next observation; a resend answers the same
+        observation and is not counted as a step.
         """
         self.wait(lambda: publisher.get_subscription_count() > 0, timeout, "a label listener")
         for _ in range(steps):
@@ -246,12 +243,17 @@ class SimProbe(EpisodeProbe):
             while not self.spin_until(self._unanswered, 1.5):
                 if time.monotonic() > deadline:
                     raise TimeoutError("the sim published no new observation")
-                self._answered = None  # answer the latest observation again
-            msg = TwistStamped()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = max(self.images)
-            msg.twist.linear.x = 0.05
-            publisher.publish(msg)
+                if self._answered is not None:  # the answer was lost: send it again
+                    self._answer(publisher, self._answered)
             self._answered = max(self.images)
+            self._answer(publisher, self._answered)
+
+    @staticmethod
+    def _answer(publisher, stamp) -> None:
+        msg = TwistStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+        msg.twist.linear.x = 0.05
+        publisher.publish(msg)
 
     def _unanswered(self) -> bool:
         return bool(self.images) and max(self.images) != self._answered
@@ -335,106 +337,3 @@ class InjectorProbe(GraphProbe):
             lambda: np.allclose(self.get_parameter("sigma"), target, rtol=0, atol=1e-15),
             timeout,
         )
-
-
-class Driver(EpisodeProbe):
-    """Runs episodes through a launched graph (collect, the experiment's phases).
-
-    Publishes the session's Sigma latched on dart/sigma, as a user (or the trainer) would:
-    the injector applies it and the recorder writes it at the start of every bag.
-    """
-
-    period = 0.05
-
-    def __init__(self, context, graph, name: str = "driver"):
-        super().__init__(context, name, graph=graph)
-        self.sigma_pub = self.node.create_publisher(Float64MultiArray, names.SIGMA, qos.LATCHED_QOS)
-        self.trainer = TrainerStatus()  # the trainer's latest dart/trainer/status
-        self.subscribe(DiagnosticStatus, names.TRAINER_STATUS, self._trainer, qos.LATCHED_QOS)
-        self.train_client = self.node.create_client(Trigger, names.TRAIN)
-
-    def _trainer(self, msg) -> None:
-        self.trainer = TrainerStatus.from_msg(msg)
-
-    def publish_sigma(self, sigma) -> None:
-        self.sigma_pub.publish(sigma_to_msg(np.reshape(sigma, (3, 3))))
-
-    def wait_ready(self, image_listeners: int = 1, recorded=RECORDED, trainer=False) -> None:
-        """Until the graph is connected, as this driver sees it and as the recorder does.
-
-        `image_listeners`: nodes that must hear the camera before the first reset (the
-        recorder, and the policy where there is one); `trainer`: wait for its train service.
-        """
-
-        def connected():
-            # The recorder (and this driver) listen to hsr/episode; the teleop to the sim.
-            return (
-                self.reset_client.service_is_ready()
-                and self.node.count_subscribers(names.EPISODE) >= 2
-                and self.node.count_subscribers(names.OBJECTS) >= 1
-                and self.node.count_subscribers(names.EXECUTED_CMD) >= 2
-                and self.node.count_subscribers(names.IMAGE) >= image_listeners
-                and (not trainer or self.train_client.service_is_ready())
-            )
-
-        self.wait(connected, 60, "the graph to connect")
-        self.wait_recorder(recorded, timeout=60)
-
-    def run_episode(self, episode: int, timeout: float) -> EpisodeStatus:
-        """Reset and wait for the sim's episode `episode` (its own count, from 0) to end."""
-        self.reset()
-        return self.wait_done(episode, timeout)
-
-    def wait_closed(self, session_dir: Path, episodes: int, timeout: float = 60.0) -> None:
-        """Until the session's manifest holds `episodes` closed (not `recording`) episodes:
-        stopping the recorder sooner would cut off what it still has queued."""
-
-        def closed():
-            try:
-                listed = read_manifest(session_dir).episodes
-            except ManifestError:  # not written yet
-                return False
-            return sum(e.status != "recording" for e in listed) >= episodes
-
-        self.wait(closed, timeout, f"the recorder to close {episodes} episode(s)")
-
-    def retrain(self, policy: str = "/policy", timeout: float = 600.0) -> str:
-        """A trainer round now (dart/trainer/train); returns its checkpoint once announced
-        and loaded by the `policy` node (its `checkpoint` parameter equals it)."""
-        before = self.trainer.round
-        self.wait(self.train_client.service_is_ready, 30, f"the {names.TRAIN} service")
-        reply = self.call(self.train_client, Trigger.Request())
-        if not reply.success:
-            raise RuntimeError(f"{names.TRAIN} refused: {reply.message}")
-
-        def ended():
-            status = self.trainer
-            if status.round > before and status.state == "failed":
-                raise RuntimeError(f"the trainer's round {status.round} failed: {status.message}")
-            return status.round > before and status.state == "done"
-
-        self.wait(ended, timeout, f"the trainer's {reply.message}")
-        checkpoint = self.trainer.checkpoint
-        self.wait(
-            lambda: self.parameter(policy, "checkpoint") == checkpoint,
-            60,
-            f"{policy} to load {checkpoint}",
-        )
-        return checkpoint
-
-
-@contextlib.contextmanager
-def run_graph(specs, *, domain: int, log_dir, stop_first=()):
-    """Start `specs` as a Graph on `domain` and yield a Driver of it on an rclpy context of
-    its own; on leaving, shut the context down and stop the nodes (`stop_first` in order,
-    then the rest, newest first). `driver.graph.stop()` again returns their exit codes."""
-    graph = Graph(specs, domain=domain, log_dir=log_dir)
-    context = rclpy.Context()
-    try:
-        rclpy.init(
-            context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO
-        )
-        yield Driver(context, graph)
-    finally:
-        context.try_shutdown()
-        graph.stop(first=stop_first)
