@@ -19,13 +19,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = ("dart_interface", "hsr_sim", "dart_teleop", "dart_trainer", "dart_bringup")
+OURS = ("dart_interface", "hsr_sim", "dart_teleop", "dart_trainer", "dart_bringup",
+        "dart_locomotion")  # fmt: skip
 ALLOWED = {
     "dart_interface": set(),
     "hsr_sim": {"dart_interface"},
     "dart_teleop": {"dart_interface"},
     "dart_trainer": {"dart_interface", "dart_teleop"},
     "dart_bringup": set(OURS) - {"dart_bringup"},
+    # The paper's locomotion experiment: the injector's noise models and the trainer's DART
+    # estimates, the one implementation the ROS graph runs; no simulator, no launching.
+    "dart_locomotion": {"dart_interface", "dart_teleop", "dart_trainer"},
 }
 # What dart_trainer may use of dart_teleop: the bag layer, nothing of its nodes.
 BAG_LAYER = {"dart_teleop.bag", "dart_teleop.cdr", "dart_teleop.session", "dart_teleop.replay"}

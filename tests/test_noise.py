@@ -131,7 +131,10 @@ def test_dagger_without_the_robot_command_says_so():
     [
         ({"epsilon": 1.5}, r"epsilon must be a probability in \[0, 1\]; got 1.5"),
         ({"beta": -0.1}, r"beta must be a probability in \[0, 1\]; got -0.1"),
-        ({"limits": np.array([0.2, 0.0, 0.2])}, r"limits must be 3 positive finite numbers"),
+        (
+            {"limits": np.array([0.2, 0.0, 0.2])},
+            r"limits must be positive finite numbers, one per action axis",
+        ),
         ({"sigma": np.eye(2)}, r"shape \(3, 3\)"),
         ({"actions": np.zeros((3, 2))}, r"actions must have shape \(K>=2, 3\)"),
     ],
@@ -144,3 +147,20 @@ def test_bad_config_is_refused_naming_the_field(kwargs, message):
 def test_label_of_wrong_shape_is_refused():
     with pytest.raises(ValueError, match=r"label must have shape \(3,\) or \(N, 3\); got \(2,\)"):
         model("none")(np.zeros(2), np.random.default_rng(0))
+
+
+def test_any_action_size_gets_the_same_models():
+    """A 6-D action space (HalfCheetah): Sigma's shape and the label's follow the limits."""
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((6, 6))
+    sigma, limits = 0.01 * a @ a.T, np.full(6, 10.0)
+    gaussian = make_noise_model(NoiseConfig(mode="gaussian", sigma=sigma, limits=limits))
+    labels = rng.uniform(-0.5, 0.5, (20000, 6))
+    assert_covariance(gaussian(labels, np.random.default_rng(4)) - labels, sigma)
+    iso = make_noise_model(NoiseConfig(mode="isotropic", sigma=sigma, limits=limits))
+    np.testing.assert_allclose(iso.covariance, np.trace(sigma) / 6 * np.eye(6))
+    assert NoiseConfig(limits=limits).sigma.shape == (6, 6)
+    with pytest.raises(ValueError, match=r"shape \(6, 6\)"):
+        NoiseConfig(mode="gaussian", sigma=np.eye(3), limits=limits)
+    with pytest.raises(ValueError, match=r"label must have shape \(6,\) or \(N, 6\)"):
+        gaussian(np.zeros(3), rng)

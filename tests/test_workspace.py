@@ -12,7 +12,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("dart_interface", "dart_teleop", "dart_trainer", "hsr_sim", "dart_bringup")
+PACKAGES = (
+    "dart_interface",
+    "dart_teleop",
+    "dart_trainer",
+    "hsr_sim",
+    "dart_bringup",
+    "dart_locomotion",
+)
 INSTALL = ROOT / "ros2_ws" / "install"
 
 

@@ -11,6 +11,7 @@
   <exec_depend>dart_teleop</exec_depend>
   <exec_depend>dart_trainer</exec_depend>
   <exec_depend>hsr_sim</exec_depend>
+  <exec_depend>dart_locomotion</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -3,12 +3,14 @@
 A model maps the supervisor's clean label (and, for DAgger, the robot's own command) to the
 command that is executed, clipped to the actuator limits. Models are stateless: randomness
 comes from the caller's seeded `numpy.random.Generator`, so equal seeds give equal commands.
-Labels may be one action of shape (3,) or a batch of shape (N, 3).
+Labels may be one action of shape (d,) or a batch of shape (N, d), where d is the number of
+actuator limits: 3 on the HSR ([vx, vy, wz]), any size for other tasks (the locomotion
+experiment runs the same models on 3- to 17-dimensional actions).
 
 Modes:
   none            the label itself.
   gaussian        N(label, Sigma), sampled through a Cholesky factor of Sigma.
-  isotropic       N(label, tr(Sigma)/3 I): the same total noise as gaussian without its shape.
+  isotropic       N(label, tr(Sigma)/d I): the same total noise as gaussian without its shape.
   epsilon_greedy  with probability epsilon, a uniformly drawn action of the discrete set
                   other than the label (the paper's eps/(K-1)); else the label.
   dagger          the label with probability beta, else the robot's command.
@@ -40,8 +42,9 @@ def clip_action(action: np.ndarray, limits: np.ndarray) -> np.ndarray:
 
 
 def grid_actions(limits: np.ndarray) -> np.ndarray:
-    """The discrete action set {-limit, 0, +limit} per axis: 3**3 = 27 actions."""
-    return np.array([np.array(signs) * limits for signs in product((-1.0, 0.0, 1.0), repeat=3)])
+    """The discrete action set {-limit, 0, +limit} per axis: 3**d actions (27 for the HSR)."""
+    signs = product((-1.0, 0.0, 1.0), repeat=len(limits))
+    return np.array([np.array(s) * limits for s in signs])
 
 
 @dataclass(frozen=True)
@@ -49,33 +52,44 @@ class NoiseConfig:
     """What a noise model needs; validated on construction."""
 
     mode: str = "none"
-    # Covariance of executed - label over [vx, vy, wz] (gaussian; isotropic uses its trace).
-    sigma: np.ndarray = field(default_factory=lambda: np.zeros((ACTION_DIM, ACTION_DIM)))
+    # Covariance of executed - label over the action axes, [vx, vy, wz] on the HSR (gaussian;
+    # isotropic uses its trace); None: zeros.
+    sigma: np.ndarray | None = None
     # epsilon_greedy: probability of executing a random other action of `actions`.
     epsilon: float = 0.0
     # dagger: probability of executing the supervisor rather than the robot.
     beta: float = 1.0
-    # Symmetric actuator limits |u_i| <= limits_i, in m/s, m/s, rad/s.
+    # Symmetric actuator limits |u_i| <= limits_i, one per action axis: their number is the
+    # action dimension (the HSR's m/s, m/s, rad/s by default; any size, e.g. a locomotion task).
     limits: np.ndarray = field(default_factory=contract_limits)
-    # epsilon_greedy: the discrete action set, shape (K, 3); None means grid_actions(limits).
+    # epsilon_greedy: the discrete action set, shape (K, d); None means grid_actions(limits).
     actions: np.ndarray | None = None
+
+    @property
+    def dim(self) -> int:
+        return len(self.limits)
 
     def __post_init__(self):
         if self.mode not in NOISE_MODES:
             raise ValueError(f"mode must be one of {sorted(NOISE_MODES)}; got {self.mode!r}")
-        object.__setattr__(self, "sigma", validate_sigma(self.sigma))
         limits = np.asarray(self.limits, dtype=float)
-        if limits.shape != (ACTION_DIM,) or not np.all(np.isfinite(limits) & (limits > 0)):
-            raise ValueError(f"limits must be 3 positive finite numbers; got {self.limits!r}")
+        if limits.ndim != 1 or not len(limits) or not np.all(np.isfinite(limits) & (limits > 0)):
+            raise ValueError(
+                f"limits must be positive finite numbers, one per action axis "
+                f"({ACTION_DIM} on the HSR); got {self.limits!r}"
+            )
         object.__setattr__(self, "limits", limits)
+        dim = len(limits)
+        sigma = np.zeros((dim, dim)) if self.sigma is None else self.sigma
+        object.__setattr__(self, "sigma", validate_sigma(sigma, dim=dim))
         for name in ("epsilon", "beta"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1]; got {value!r}")
         if self.actions is not None:
             actions = np.asarray(self.actions, dtype=float)
-            if actions.ndim != 2 or actions.shape[1] != ACTION_DIM or len(actions) < 2:
-                raise ValueError(f"actions must have shape (K>=2, 3); got {actions.shape}")
+            if actions.ndim != 2 or actions.shape[1] != dim or len(actions) < 2:
+                raise ValueError(f"actions must have shape (K>=2, {dim}); got {actions.shape}")
             object.__setattr__(self, "actions", actions)
 
 
@@ -89,8 +103,9 @@ class NoiseModel:
 
     def __call__(self, label, rng: np.random.Generator, robot=None) -> np.ndarray:
         label = np.asarray(label, dtype=float)
-        if label.shape[-1:] != (ACTION_DIM,):
-            raise ValueError(f"label must have shape (3,) or (N, 3); got {label.shape}")
+        dim = self.config.dim
+        if label.shape[-1:] != (dim,):
+            raise ValueError(f"label must have shape ({dim},) or (N, {dim}); got {label.shape}")
         return clip_action(self.perturb(label, rng, robot), self.config.limits)
 
     def perturb(self, label: np.ndarray, rng: np.random.Generator, robot) -> np.ndarray:
@@ -140,7 +155,8 @@ class Gaussian(NoiseModel):
 class Isotropic(Gaussian):
     @property
     def covariance(self) -> np.ndarray:
-        return np.trace(self.config.sigma) / ACTION_DIM * np.eye(ACTION_DIM)
+        dim = self.config.dim
+        return np.trace(self.config.sigma) / dim * np.eye(dim)
 
 
 @register("epsilon_greedy")

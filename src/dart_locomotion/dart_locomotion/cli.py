@@ -1,0 +1,111 @@
+"""`ros2 run dart_locomotion locomotion`: the paper's locomotion experiment (Sec. 5.1).
+
+  locomotion --envs hopper halfcheetah --seeds 0 1 2 3 4 --iterations 20 --out DIR
+
+writes DIR/raw/<env>_seed<s>.json (one per environment and seed; an existing one is kept and
+reused unless --overwrite), DIR/summary.json (mean and 95% interval over seeds) and
+DIR/locomotion.png. Evaluations default to the paper's iterations 5, 10, 15, 20 that are
+<= --iterations, plus the last; updates (DAgger-B, DART) to 2 and 8. --quick is the test size.
+"""
+
+import argparse
+import json
+import shlex
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from dart_locomotion.config import METHOD_NAMES, ProtocolConfig
+from dart_locomotion.envs import ENVS
+from dart_locomotion.learner import FitConfig
+
+PAPER_EVALS = (5, 10, 15, 20)
+PAPER_UPDATES = (2, 8)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="locomotion",
+        description=__doc__.split("\n\n")[0].split(": ", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n")[1],
+    )
+    parser.add_argument("--envs", nargs="+", choices=sorted(ENVS), default=["hopper"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--methods", nargs="+", choices=METHOD_NAMES, default=list(METHOD_NAMES))
+    parser.add_argument("--iterations", type=int, default=20)
+    parser.add_argument("--eval-iterations", nargs="+", type=int)
+    parser.add_argument("--update-iterations", nargs="+", type=int)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--horizon", type=int, default=1000)
+    parser.add_argument("--fit-steps", type=int, default=FitConfig().steps)
+    parser.add_argument("--quick", action="store_true", help="the test size: seconds a method")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--overwrite", action="store_true", help="recompute existing seeds")
+    return parser.parse_args(argv)
+
+
+def make_config(args, env: str, seed: int) -> ProtocolConfig:
+    n = args.iterations
+    evals = args.eval_iterations or sorted({k for k in PAPER_EVALS if k <= n} | {n})
+    updates = args.update_iterations or [k for k in PAPER_UPDATES if k <= n]
+    values = dict(
+        env=env,
+        seed=seed,
+        methods=tuple(args.methods),
+        iterations=n,
+        eval_iterations=tuple(evals),
+        update_iterations=tuple(updates),
+    )
+    if args.quick:
+        return ProtocolConfig.quick(**values)
+    config = ProtocolConfig.from_dict(values)
+    return replace(
+        config,
+        eval_episodes=args.eval_episodes,
+        horizon=args.horizon,
+        fit=FitConfig(steps=args.fit_steps),
+    )
+
+
+def main(argv=None) -> int:
+    import torch
+
+    from dart_locomotion.protocol import run_protocol
+    from dart_locomotion.results import markdown, plot, summarise
+
+    torch.set_num_threads(1)
+    args = parse_args(argv)
+    raw = args.out / "raw"
+    raw.mkdir(parents=True, exist_ok=True)
+    records = []
+    for env in args.envs:
+        for seed in args.seeds:
+            path = raw / f"{env}_seed{seed}.json"
+            config = make_config(args, env, seed)
+            if path.exists() and not args.overwrite:
+                record = json.loads(path.read_text())
+                if record["config"] != json.loads(json.dumps(config.to_dict())):
+                    print(
+                        f"{path} was made with another config; use --overwrite or another --out",
+                        file=sys.stderr,
+                    )
+                    return 2
+                print(f"{path}: kept", flush=True)
+            else:
+                record = run_protocol(config, log=lambda line: print(line, flush=True))
+                record["command"] = "ros2 run dart_locomotion locomotion " + shlex.join(
+                    sys.argv[1:] if argv is None else argv
+                )
+                path.write_text(json.dumps(record, indent=1) + "\n")
+            records.append(record)
+    summary = summarise(records)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (args.out / "summary.md").write_text(markdown(summary))
+    plot(summary, args.out / "locomotion.png")
+    print(f"wrote {args.out / 'summary.json'} and {args.out / 'locomotion.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+"""The learner: a 2 x 64 tanh MLP fitted by Adam on squared error (paper Sec. 5.1).
+
+Every fit starts from fresh weights (the paper's full retrain), seeded, on inputs standardised
+by the training set's own mean and standard deviation (no knowledge of the supervisor's).
+The fitted network is copied to numpy so that rollouts do not pay torch's per-call overhead.
+"""
+
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = ["FitConfig", "MLPPolicy", "fit_policy"]
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """How the learner is fitted."""
+
+    hidden: int = 64  # units per hidden layer
+    layers: int = 2  # hidden layers
+    steps: int = 2000  # full-batch Adam steps per fit
+    learning_rate: float = 1e-3  # Adam's step size
+
+    def __post_init__(self):
+        for name in ("hidden", "layers", "steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"fit {name} must be >= 1; got {getattr(self, name)}")
+        if self.learning_rate <= 0:
+            raise ValueError(f"fit learning_rate must be positive; got {self.learning_rate}")
+
+
+class MLPPolicy:
+    """The fitted network in numpy: u = clip(net((x - mean) / std), -limits, limits)."""
+
+    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], mean, std, limits):
+        self.layers, self.mean, self.std = layers, mean, std
+        self.limits = np.asarray(limits, dtype=float)
+
+    def raw(self, obs) -> np.ndarray:
+        """The network's output before the clip to the limits."""
+        h = (np.asarray(obs, dtype=float) - self.mean) / self.std
+        for i, (weight, bias) in enumerate(self.layers):
+            h = h @ weight.T + bias
+            if i < len(self.layers) - 1:
+                h = np.tanh(h)
+        return h
+
+    def __call__(self, obs) -> np.ndarray:
+        return np.clip(self.raw(obs), -self.limits, self.limits)
+
+
+def _network(obs_dim: int, act_dim: int, config: FitConfig) -> nn.Sequential:
+    sizes = [obs_dim] + [config.hidden] * config.layers
+    modules: list[nn.Module] = []
+    for a, b in itertools.pairwise(sizes):
+        modules += [nn.Linear(a, b), nn.Tanh()]
+    modules.append(nn.Linear(sizes[-1], act_dim))
+    return nn.Sequential(*modules).double()
+
+
+def fit_policy(
+    states: np.ndarray, labels: np.ndarray, limits, config: FitConfig, *, seed: int
+) -> tuple[MLPPolicy, float]:
+    """(policy, CPU seconds of the fit) for states (N, d) and clean labels (N, m)."""
+    states, labels = np.asarray(states, dtype=float), np.asarray(labels, dtype=float)
+    if states.ndim != 2 or labels.ndim != 2 or len(states) != len(labels) or len(states) == 0:
+        raise ValueError(
+            f"need states (N>0, d) and labels (N, m); got {states.shape}, {labels.shape}"
+        )
+    start = time.process_time()
+    mean = states.mean(axis=0)
+    std = states.std(axis=0)
+    std = np.where(std < 1e-8, 1.0, std)
+    torch.manual_seed(seed)
+    net = _network(states.shape[1], labels.shape[1], config)
+    x = torch.from_numpy((states - mean) / std)
+    y = torch.from_numpy(labels)
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    for _ in range(config.steps):
+        optimizer.zero_grad()
+        loss = ((net(x) - y) ** 2).sum(dim=1).mean()
+        loss.backward()
+        optimizer.step()
+    linears = [m for m in net if isinstance(m, nn.Linear)]
+    layers = [(m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy()) for m in linears]
+    return MLPPolicy(layers, mean, std, limits), time.process_time() - start

@@ -1,0 +1,208 @@
+"""The locomotion experiment's core (dart_locomotion): ARS supervisors and the paper's protocol.
+
+Runs on one core in well under a minute: a tiny ARS run, the quick protocol (3 iterations,
+200-step demonstrations) with the committed Hopper supervisor, and the CLI at its quick size.
+"""
+
+import json
+import subprocess
+
+import numpy as np
+import pytest
+
+from dart_locomotion.ars import ARSConfig, ARSTrainer
+from dart_locomotion.config import METHOD_NAMES, ProtocolConfig
+from dart_locomotion.envs import make_env
+from dart_locomotion.executors import make_executor
+from dart_locomotion.protocol import run_method
+from dart_locomotion.supervisor import SUPERVISOR_DIR, load_supervisor
+from dart_teleop.noise import NoiseConfig, make_noise_model
+from dart_trainer.dart_math import expected_deviation, relative_alpha, scale_sigma
+
+TINY_ARS = dict(
+    env="hopper", max_steps=10_000, horizon=200, eval_every=100, eval_episodes=2, alive_bonus=0.0
+)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_a_tiny_ars_run_beats_the_zero_policy_it_starts_from():
+    trainer = ARSTrainer(ARSConfig(**TINY_ARS))
+    zero = trainer.evaluate()
+    trainer.train(log=lambda _: None)
+    assert trainer.steps >= 10_000
+    assert trainer.evaluate() > zero + 20.0
+
+
+def test_ars_resumed_from_a_checkpoint_follows_the_same_course(tmp_path):
+    config = dict(TINY_ARS, max_steps=3000)
+    straight = ARSTrainer(ARSConfig(**config))
+    straight.train(log=lambda _: None)
+    first = ARSTrainer(ARSConfig(**dict(config, max_steps=1500)))
+    first.train(log=lambda _: None, checkpoint=tmp_path / "ckpt.npz")
+    resumed = ARSTrainer.from_checkpoint(tmp_path / "ckpt.npz", max_steps=3000)
+    resumed.train(log=lambda _: None)
+    assert resumed.steps == straight.steps and resumed.updates == straight.updates
+    np.testing.assert_array_equal(resumed.weights, straight.weights)
+    np.testing.assert_array_equal(resumed.stat.mean, straight.stat.mean)
+
+
+@pytest.mark.parametrize("name", ["hopper", "halfcheetah"])
+def test_the_committed_supervisors_say_what_made_them(name):
+    policy, meta = load_supervisor(name)
+    env = make_env(name)
+    assert policy.weights.shape == (env.action_space.shape[0], env.observation_space.shape[0])
+    assert meta["command"].startswith("ros2 run dart_locomotion train_supervisor")
+    assert meta["env"] == name and meta["steps"] > 0 and np.isfinite(meta["return"])
+    assert (SUPERVISOR_DIR / f"{name}.json").exists()
+
+
+@pytest.mark.parametrize("mode", ["none", "gaussian", "isotropic", "dagger"])
+def test_the_executor_is_the_projects_noise_model_at_any_size(mode):
+    rng = np.random.default_rng(0)
+    for dim in (3, 6):
+        a = rng.standard_normal((dim, dim))
+        sigma, limits = a @ a.T, np.linspace(0.5, 2.0, dim)
+        executor = make_executor(mode, limits=limits, sigma=sigma, beta=0.3)
+        same = make_noise_model(NoiseConfig(mode=mode, sigma=sigma, beta=0.3, limits=limits))
+        assert type(executor).__module__ == "dart_teleop.noise"
+        r1, r2 = np.random.default_rng(5), np.random.default_rng(5)
+        for _ in range(20):
+            label, robot = rng.uniform(-1, 1, dim), rng.uniform(-1, 1, dim)
+            out = executor(label, r1, robot)
+            np.testing.assert_array_equal(out, same(label, r2, robot))
+            assert np.all(np.abs(out) <= limits)
+
+
+def test_config_rejects_unknown_keys_and_bad_values():
+    with pytest.raises(ValueError, match="unknown ProtocolConfig keys"):
+        ProtocolConfig.from_dict({"env": "hopper", "alpah": 3})
+    with pytest.raises(ValueError, match="unknown FitConfig keys"):
+        ProtocolConfig.from_dict({"fit": {"step": 3}})
+    with pytest.raises(ValueError, match="methods"):
+        ProtocolConfig(methods=("bc", "dart2"))
+    with pytest.raises(ValueError, match="eval_iterations"):
+        ProtocolConfig(iterations=4)
+    with pytest.raises(ValueError, match="unknown ARS config keys"):
+        ARSConfig.from_dict({"env": "hopper", "directions": 3})
+    paper = ProtocolConfig()
+    assert (paper.iterations, paper.eval_iterations, paper.update_iterations) == (
+        20,
+        (5, 10, 15, 20),
+        (2, 8),
+    )
+    assert (paper.pairs_per_demo, paper.beta, paper.alpha_multiple) == (50, 0.5, 1.0)
+    assert (paper.fit.hidden, paper.fit.layers) == (64, 2)
+
+
+QUICK = ProtocolConfig.quick()
+
+
+@pytest.fixture(scope="module")
+def runs():
+    import torch
+
+    torch.set_num_threads(1)
+    env = make_env(QUICK.env, horizon=QUICK.horizon)
+    supervisor, _ = load_supervisor(QUICK.env)
+    return {name: run_method(name, QUICK, env, supervisor) for name in METHOD_NAMES}
+
+
+def test_every_method_records_its_iterations_and_evaluations(runs):
+    for name, run in runs.items():
+        assert [i["iteration"] for i in run.iterations] == [1, 2, 3], name
+        assert [e["iteration"] for e in run.evaluations] == list(QUICK.eval_iterations), name
+        for e in run.evaluations:
+            assert len(e["rewards"]) == QUICK.eval_episodes and np.isfinite(e["reward"])
+            assert e["fit_seconds"] > 0 and e["fits"] >= 1
+        for demo in run.demos:
+            assert len(demo.sampled) == min(QUICK.pairs_per_demo, len(demo.states))
+        # Iteration 1 is the clean supervisor for every method, on the same start.
+        assert run.iterations[0]["realised_deviation"] == 0.0
+        assert (
+            run.iterations[0]["collection_reward"] == runs["bc"].iterations[0]["collection_reward"]
+        )
+
+
+def test_bc_executes_the_supervisors_labels(runs):
+    for demo in runs["bc"].demos:
+        np.testing.assert_array_equal(demo.executed, demo.labels)
+    assert runs["bc"].evaluations[-1]["fits"] == 1  # fitted only to be evaluated
+
+
+def test_dagger_executes_the_robot_about_one_minus_beta_of_the_time(runs):
+    dagger = runs["dagger"]
+    assert dagger.iterations[0]["robot_rate"] == 0.0
+    steps = sum(i["steps"] for i in dagger.iterations[1:])
+    rate = sum(i["robot_rate"] * i["steps"] for i in dagger.iterations[1:]) / steps
+    assert abs(rate - (1 - QUICK.beta)) < 3 * np.sqrt(0.25 / steps) + 0.02
+    assert dagger.evaluations[-1]["fits"] == QUICK.iterations  # a full retrain per demo
+    # DAgger-B refits only at the update iterations (plus the evaluation fit).
+    assert runs["dagger_b"].evaluations[-1]["fits"] == len(QUICK.update_iterations) + 1
+    assert runs["dagger_b"].iterations[1]["robot_rate"] > 0.2
+
+
+def test_dart_sigma_is_the_scaled_estimate_of_held_out_errors(runs):
+    dart = runs["dart"]
+    (update,) = dart.sigma_updates
+    sigma_hat, sigma = np.array(update["sigma_hat"]), np.array(update["sigma"])
+    horizon = QUICK.horizon
+    assert update["iteration"] == 2 and update["held_out"]
+    assert update["alpha"] == pytest.approx(relative_alpha(1.0, sigma_hat, horizon))
+    assert np.trace(sigma) == pytest.approx(update["alpha"] / horizon)
+    np.testing.assert_allclose(sigma, scale_sigma(sigma_hat, update["alpha"], horizon))
+    np.testing.assert_allclose(sigma, sigma_hat)  # alpha = T tr(Sigma_hat): no extra knowledge
+    assert expected_deviation(sigma, horizon) == pytest.approx(update["alpha"])
+    assert dart.iterations[0]["intended_trace"] == 0.0
+    for record in dart.iterations[1:]:
+        assert record["intended_trace"] == pytest.approx(np.trace(sigma))
+        assert record["realised_deviation"] > 0.0
+    assert runs["isotropic"].iterations[1]["intended_trace"] == pytest.approx(3.0)
+
+
+def test_the_cli_writes_raw_results_a_summary_and_a_figure(tmp_path):
+    from dart_locomotion.cli import main
+
+    out = tmp_path / "run"
+    args = [
+        "--envs",
+        "hopper",
+        "--seeds",
+        "0",
+        "1",
+        "--iterations",
+        "2",
+        "--methods",
+        "bc",
+        "dart",
+        "--quick",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    record = json.loads((out / "raw" / "hopper_seed1.json").read_text())
+    assert set(record["methods"]) == {"bc", "dart"}
+    summary = json.loads((out / "summary.json").read_text())
+    point = summary["hopper"]["methods"]["dart"]["reward"][-1]
+    assert point["n"] == 2 and point["low"] <= point["mean"] <= point["high"]
+    assert (out / "locomotion.png").stat().st_size > 10_000
+    assert main(args) == 0  # existing seeds are kept, the figure redrawn
+
+
+def test_ros2_run_locomotion_help():
+    done = subprocess.run(
+        ["ros2", "run", "dart_locomotion", "locomotion", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "--envs" in done.stdout and "--iterations" in done.stdout
