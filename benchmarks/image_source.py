@@ -10,13 +10,12 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 
-IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
+from dart_interface.qos import LATCHED_QOS, SENSOR_QOS
+
+IMAGE_QOS = SENSOR_QOS  # as the sim's camera
+LATCHED = LATCHED_QOS
 
 
 def main() -> None:

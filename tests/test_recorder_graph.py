@@ -277,15 +277,14 @@ def test_sigterm_closes_the_open_bag_cleanly(domain, ros_context, tmp_path):
 def test_recorder_status_counts_the_publishers_it_is_matched_with(domain, ros_context, tmp_path):
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import TwistStamped
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from dart_interface.qos import LATCHED_QOS
 
     params = {"data_dir": str(tmp_path / "data"), "session": "s"}
     recorder = NodeProcess("dart_teleop", "recorder", params, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     latest = {}
-    latched = QoSProfile(
-        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-    )
+    latched = LATCHED_QOS
     probe.node.create_subscription(
         DiagnosticStatus,
         "dart/recorder/status",

@@ -16,15 +16,14 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
 from dart_bringup.launch import NodeProcess, ros_args, spin_until
+from dart_interface.qos import LATCHED_QOS
 from dart_teleop.cdr import qos_from_bag
 from dart_teleop.replay import relative
 
 pytestmark = pytest.mark.graph
 
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(
-    depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
-)
+LATCHED = LATCHED_QOS
 
 
 def stamp_ns(header) -> int:
