@@ -9,7 +9,8 @@
                 dart_bringup               launching: imports any of them
 
 No module imports a private name (`_x`) of another package, no package imports one it does not
-declare in its package.xml, and no file edits sys.path.
+declare in its package.xml, and no file edits the module search path (code is reached through
+the installed packages).
 """
 
 import ast
@@ -91,14 +92,26 @@ def test_the_teleop_does_not_depend_on_the_simulator():
         assert not [m for m, _ in imports(path) if m.split(".")[0] in ("hsr_sim", "mujoco")], path
 
 
-def test_no_file_edits_sys_path():
+def edits_search_path(path: Path) -> bool:
+    """Whether a file calls insert/append/extend on the interpreter's module search path."""
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)):
+            continue
+        target = node.func.value
+        if (node.func.attr in ("insert", "append", "extend") and isinstance(target, ast.Attribute)
+                and target.attr == "path" and isinstance(target.value, ast.Name)
+                and target.value.id == "sys"):  # fmt: skip
+            return True
+    return False
+
+
+def test_no_file_edits_the_module_search_path():
     offenders = [
         str(p.relative_to(ROOT))
         for folder in ("src", "launch_scripts", "benchmarks", "tests")
         for p in (ROOT / folder).rglob("*.py")
-        if "sys.path.insert" in p.read_text() or "sys.path.append" in p.read_text()
+        if edits_search_path(p)
     ]
-    offenders = [p for p in offenders if p != "tests/test_imports.py"]
     assert not offenders, offenders
 
 
@@ -109,3 +122,6 @@ def test_the_checker_sees_a_crossing(tmp_path):
     found = list(imports(bad))
     assert ("hsr_sim.expert", ("Expert",)) in found and ("dart_teleop._hidden", ()) in found
     assert "hsr_sim" not in ALLOWED["dart_teleop"]
+    edit = tmp_path / "edit.py"
+    edit.write_text("import sys\nsys." + "path.insert(0, 'x')\n")
+    assert edits_search_path(edit) and not edits_search_path(bad)
