@@ -150,3 +150,11 @@ def test_trainer_status_round_trips_and_refuses_an_unknown_state():
     assert failed.to_msg().level == failed.to_msg().ERROR
     with pytest.raises(ValueError, match=r"state must be one of \['idle', 'training'"):
         TrainerStatus(1, "sleeping")
+
+
+def test_graph_namespace_falls_back_through_the_anchor_topics():
+    assert names.graph_namespace(["/r3/dart/supervisor/cmd_vel", "/clock"]) == "/r3"
+    assert names.graph_namespace(["/r3/hsr/episode", "/r4/hsr/cmd_vel"]) == "/r3"  # first anchor
+    assert names.graph_namespace(["/clock"]) == "/"
+    with pytest.raises(ValueError, match="several namespaces"):
+        names.graph_namespace(["/a/hsr/episode", "/b/hsr/episode"])

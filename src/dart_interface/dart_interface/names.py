@@ -50,9 +50,13 @@ __all__ = [
     "TRAIN",
     "TRAINER_CHECKPOINT",
     "TRAINER_STATUS",
+    "graph_namespace",
     "namespace_of",
     "resolve",
 ]
+
+# The topics that tell a recorded graph's namespace, in the order they are looked for.
+ANCHORS = (IMAGE, EPISODE, SUPERVISOR_CMD, EXECUTED_CMD)
 
 
 def resolve(name: str, namespace: str = "/") -> str:
@@ -78,3 +82,13 @@ def namespace_of(topics: Iterable[str], anchor: str = IMAGE, default: str | None
             return default
         raise ValueError(f"cannot tell the graph's namespace: no topic named .../{anchor}")
     return found[0]
+
+
+def graph_namespace(topics: Iterable[str]) -> str:
+    """The namespace of the graph that recorded `topics`, from the first of ANCHORS among
+    them; `/` when none is there. ValueError when one of them is in several namespaces."""
+    topics = list(topics)
+    for anchor in ANCHORS:
+        if (found := namespace_of(topics, anchor, default="")) != "":
+            return found
+    return "/"

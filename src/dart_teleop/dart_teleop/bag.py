@@ -48,16 +48,13 @@ class SalvageError(Exception):
 def recorded_namespace(topics) -> str:
     """The namespace of the graph a bag's resolved `topics` came from (`/robot2`, or `/`).
 
-    Found from the head camera's topic, else the episode status's; `/` when neither is there
-    (or several namespaces hold them): such a bag's names are taken as they are.
+    Found as `names.graph_namespace` finds it; `/` when no contract topic is there or several
+    namespaces hold one: such a bag's names are taken as they are.
     """
-    topics = list(topics)
-    for anchor in (names.IMAGE, names.EPISODE):
-        try:
-            return names.namespace_of(topics, anchor)
-        except ValueError:
-            continue
-    return "/"
+    try:
+        return names.graph_namespace(topics)
+    except ValueError:
+        return "/"
 
 
 class EpisodeBag:

@@ -277,14 +277,11 @@ def _image(msg, bag: Path) -> np.ndarray:
 
 
 def _namespace(bag: Path, topics) -> str:
-    """The namespace the recorded graph ran in, from the first contract topic the bag has."""
+    """The namespace the recorded graph ran in; a bag of several graphs is refused."""
     try:
-        for anchor in (names.IMAGE, names.EPISODE, names.SUPERVISOR_CMD, names.EXECUTED_CMD):
-            if (found := names.namespace_of(topics, anchor, default="")) != "":
-                return found
+        return names.graph_namespace(topics)
     except ValueError as err:
         raise DatasetError(f"{bag}: {err}") from err
-    return "/"
 
 
 def _read_bag(bag: Path):
