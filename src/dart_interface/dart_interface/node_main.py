@@ -10,7 +10,9 @@ of a bag write or close too, and leave the recorder's bags half closed. Invalid 
 parameters (ValueError or rclpy's ParameterException from the node's constructor) exit 2 with
 the reason on stderr: a node running with settings other than the ones asked for would record
 mislabelled data. A node that steps on its own (replay) passes `step`: called after every
-spin, it returns the next spin's timeout, or None once the node is done (exit 0).
+spin, it returns the next spin's timeout, or None once the node is done. The exit code after
+a clean stop is the node's `exit_code` attribute when it has one (replay: 2 when the
+subscribers it waited for never came), else 0.
 """
 
 import signal
@@ -96,4 +98,4 @@ def run_node(
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    return 0
+    return getattr(node, "exit_code", 0)

@@ -284,15 +284,8 @@ class Replay(Node):
 
 
 def main(args=None):
-    made = []
-
-    def factory() -> Replay:
-        made.append(Replay())
-        return made[-1]
-
-    code = run_node(factory, "replay", args, params=PARAMS, doc=__doc__,
+    return run_node(Replay, "replay", args, params=PARAMS, doc=__doc__,
                     step=lambda node, _executor: node.step())  # fmt: skip
-    return code or (made[-1].exit_code if made else 0)
 
 
 if __name__ == "__main__":
