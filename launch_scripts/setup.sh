@@ -15,8 +15,9 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
 venv=$root/.venv
 python_version=3.11
-# MuJoCo's headless EGL rendering (software), and zsh for the test of env.sh under zsh.
-debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 zsh)
+# MuJoCo's headless EGL rendering (software), zsh for the test of env.sh under zsh, and
+# Chromium for the operator console's browser test (driven by Playwright, no browser download).
+debian_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 zsh chromium)
 
 say() { printf 'setup: %s\n' "$*"; }
 hash_of() { cat "$@" | sha256sum | cut -d' ' -f1; }

@@ -127,12 +127,15 @@ def test_the_registry_lists_the_sims_expert_without_importing_it():
             "print('hsr_sim' in sys.modules, 'mujoco' in sys.modules)")  # fmt: skip
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
-    assert run.stdout.split("\n")[:2] == ["['algorithmic']", "False False"]
+    assert run.stdout.split("\n")[:2] == [
+        "['algorithmic', 'console', 'joy', 'keyboard', 'simulated']",
+        "False False",
+    ]
     assert supervisors.load_supervisor("algorithmic").__name__ == "ExpertSource"
 
 
 def test_the_registry_refuses_unknown_and_duplicate_sources(monkeypatch):
-    with pytest.raises(supervisors.SupervisorError, match=r"one of \['algorithmic'\]; got 'kb'"):
+    with pytest.raises(supervisors.SupervisorError, match=r"one of \['algorithmic', 'console', .*\]; got 'kb'"):
         supervisors.load_supervisor("kb")
     twice = [
         importlib.metadata.EntryPoint("x", "a.b:C", names.SUPERVISOR_GROUP),

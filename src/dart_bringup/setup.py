@@ -28,6 +28,7 @@ setup(
             "experiment = dart_bringup.experiment:main",
             "report = dart_bringup.report:main",
             "screen = dart_bringup.screen:main",
+            "session = dart_bringup.session:main",
             # The paper's locomotion experiment (Sec. 5.1), in its own package.
             "locomotion = dart_locomotion.cli:main",
         ],

@@ -22,6 +22,9 @@ setup(
             "snapshot = hsr_sim.snapshot:main",
         ],
         # The teleop's supervisor registry (dart_interface.supervisors).
-        "dart_interface.supervisors": ["algorithmic = hsr_sim.supervisor:ExpertSource"],
+        "dart_interface.supervisors": [
+            "algorithmic = hsr_sim.supervisor:ExpertSource",
+            "simulated = hsr_sim.human:SimulatedHuman",
+        ],
     },
 )

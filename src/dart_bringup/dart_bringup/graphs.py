@@ -7,7 +7,9 @@ them; the nodes know nothing of how they are launched).
   dagger_nodes       what DAgger adds to a collection graph: the policy in the loop on
                      dart/robot/cmd_vel, and the trainer node when it retrains
 
-A human session (keyboard or joystick teleop, the sim in real time) is one more function here.
+  session_graph      a supervisor session: the sim in real time, the chosen source
+                     (keyboard, joy, console, simulated), injector, recorder, the operator
+                     console, and the trainer for DART rounds
 Nodes are listed in start order; STOP_FIRST is the order to stop them in (the recorder last,
 so that it closes its bag with everything the others sent).
 """
@@ -27,6 +29,7 @@ __all__ = [
     "evaluation_graph",
     "image_listeners",
     "recorded_topics",
+    "session_graph",
 ]
 
 STOP_FIRST = ("teleop", "policy", "injector", "sim")  # then the rest, newest first
@@ -121,3 +124,36 @@ def recorded_topics(specs: list[NodeSpec]) -> tuple[str, ...]:
         s.executable == "policy" and s.params.get("output") == names.ROBOT_CMD for s in specs
     )
     return RECORDED + ((names.ROBOT_CMD,) if dagger else ())
+
+
+def session_graph(
+    session: SessionSpec,
+    *,
+    source: str,
+    source_params: dict,
+    injector: dict,
+    sim: dict,
+    console: dict | None = None,
+    trainer: dict | None = None,
+    joy: dict | None = None,
+    teleop_args: tuple = (),
+) -> list[NodeSpec]:
+    """A supervisor session (dart_bringup.session): the sim with `sim`'s parameters (real
+    time unless lockstep), the teleop with `source` (the keyboard one in this terminal), the
+    injector, the recorder; the console node, the trainer (DART rounds) and the joy device
+    reader when given their parameters."""
+    teleop = NodeSpec("dart_teleop", "teleop", {"source": source, **source_params},
+                      args=tuple(teleop_args), terminal=source == "keyboard")  # fmt: skip
+    specs = [
+        session.recorder(),
+        NodeSpec("hsr_sim", "sim", {"autostart": False, **sim}),
+        NodeSpec("dart_teleop", "injector", injector),
+        teleop,
+    ]
+    if joy is not None:
+        specs.append(NodeSpec("dart_teleop", "joy", joy))
+    if console is not None:
+        specs.append(NodeSpec("dart_teleop", "console", console))
+    if trainer is not None:
+        specs.append(NodeSpec("dart_trainer", "trainer", trainer))
+    return specs

@@ -101,7 +101,10 @@ def ros_args(params: dict | None = None, remaps: dict | None = None) -> list[str
 class Process:
     """A node process started from `command`, in its own session, logging to a file."""
 
-    def __init__(self, command: list[str], *, name: str, domain: int, log_dir=None):
+    def __init__(self, command: list[str], *, name: str, domain: int, log_dir=None,
+                 terminal: bool = False):  # fmt: skip
+        """`terminal`: the process reads and writes the terminal this one runs in (stdin and
+        stdout inherited: the keyboard teleop); its stderr (the ROS log) still goes to the log."""
         self.name = name
         # Without a log_dir the log goes to a temporary directory of its own, removed when the
         # process leaves its `with` block cleanly (exit code 0, no exception) and kept otherwise,
@@ -114,7 +117,12 @@ class Process:
         self.command = command
         with open(self.log_path, "wb") as log:
             self.process = subprocess.Popen(
-                command, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+                command,
+                stdout=None if terminal else log,
+                stderr=log if terminal else subprocess.STDOUT,
+                stdin=None if terminal else subprocess.DEVNULL,
+                env=env,
+                start_new_session=True,
             )
 
     def __enter__(self):
@@ -162,9 +170,11 @@ class Process:
 class NodeProcess(Process):
     """`ros2 run PACKAGE EXECUTABLE --ros-args -p name:=value ... -r from:=to ...`."""
 
-    def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None):
-        command = ["ros2", "run", package, executable, *ros_args(params, remaps)]
-        super().__init__(command, name=executable, domain=domain, log_dir=log_dir)
+    def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None,
+                 args=(), terminal: bool = False):  # fmt: skip
+        command = ["ros2", "run", package, executable, *ros_args(params, remaps), *args]
+        super().__init__(command, name=executable, domain=domain, log_dir=log_dir,
+                         terminal=terminal)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -174,6 +184,8 @@ class NodeSpec:
     package: str
     executable: str
     params: dict = field(default_factory=dict)
+    args: tuple = ()  # more ROS arguments after the parameters: ("--params-file", PATH)
+    terminal: bool = False  # reads the terminal (the keyboard teleop): stdin/stdout inherited
 
 
 class ChildDied(RuntimeError):
@@ -191,8 +203,9 @@ class Graph:
         try:
             for spec in specs:
                 self.nodes[spec.executable] = NodeProcess(
-                    spec.package, spec.executable, spec.params, domain=domain, log_dir=log_dir
-                )
+                    spec.package, spec.executable, spec.params, domain=domain, log_dir=log_dir,
+                    args=spec.args, terminal=spec.terminal,
+                )  # fmt: skip
         except BaseException:
             self.stop()
             raise

@@ -21,6 +21,10 @@ RECORDER_STATUS = "dart/recorder/status"  # latched: publishers matched per reco
 TRAINER_CHECKPOINT = "dart/trainer/checkpoint"  # latched: the latest checkpoint directory
 TRAINER_STATUS = "dart/trainer/status"  # latched: the latest round, training/done/failed
 JOY = "joy"
+OPERATOR_KEY = "dart/operator/key"  # std_msgs/String: an episode key (dart_interface.keys)
+CONSOLE_CMD = "dart/console/cmd"  # the browser operator's command, for the `console` source
+TELEOP_STATUS = "dart/teleop/status"  # latched: source, input state, paused, last episode key
+INJECTOR_STATUS = "dart/injector/status"  # latched: noise mode and whether noise is on
 
 RESET = "hsr/reset"  # std_srvs/Trigger
 TRAIN = "dart/trainer/train"  # std_srvs/Trigger
@@ -33,12 +37,15 @@ SUPERVISOR_GROUP = "dart_interface.supervisors"
 __all__ = [
     "CAMERA_INFO",
     "CLOCK",
+    "CONSOLE_CMD",
     "EPISODE",
     "EXECUTED_CMD",
     "IMAGE",
+    "INJECTOR_STATUS",
     "JOINT_STATES",
     "JOY",
     "OBJECTS",
+    "OPERATOR_KEY",
     "RECORDER_DISCARD",
     "RECORDER_PAUSE",
     "RECORDER_STATUS",
@@ -47,6 +54,7 @@ __all__ = [
     "SIGMA",
     "SUPERVISOR_CMD",
     "SUPERVISOR_GROUP",
+    "TELEOP_STATUS",
     "TRAIN",
     "TRAINER_CHECKPOINT",
     "TRAINER_STATUS",

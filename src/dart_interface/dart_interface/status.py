@@ -8,7 +8,7 @@ live rclpy message or one deserialised from a bag by rosbags (anything with `.me
 
 from dataclasses import dataclass, field, fields
 
-__all__ = ["EpisodeStatus", "RecorderStatus", "TrainerStatus"]
+__all__ = ["EpisodeStatus", "InjectorStatus", "RecorderStatus", "TeleopStatus", "TrainerStatus"]
 
 
 def _values(msg) -> dict[str, str]:
@@ -92,33 +92,56 @@ def _text(value) -> str:
 
 @dataclass(frozen=True)
 class RecorderStatus:
-    """dart/recorder/status: publishers matched per recorded topic, and whether it records."""
+    """dart/recorder/status: publishers matched per recorded topic, whether it records, and
+    what it could not record so far.
+
+    On the wire, topic keys are resolved names (they start with `/`); `paused` is
+    `true`/`false`; each drop count is `drops/<kind>`.
+    """
 
     matched: dict = field(default_factory=dict)  # resolved topic -> matched publishers
     stopped: str | None = None  # why recording stopped for good; None while recording
+    paused: bool = False
+    # counts over the session so far: late (after their episode closed), duplicates,
+    # unassigned (no stamp), paused (not written while paused), unmatched (observations or
+    # commands without their partner, in closed episodes)
+    drops: dict = field(default_factory=dict)
 
     @property
     def message(self) -> str:
-        return self.stopped or "recording"
+        if self.stopped:
+            return self.stopped
+        return "paused" if self.paused else "recording"
 
     def to_msg(self):
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
         msg = DiagnosticStatus(name="recorder", message=self.message)
         msg.values = [KeyValue(key=t, value=str(n)) for t, n in self.matched.items()]
+        msg.values.append(KeyValue(key="paused", value=_text(self.paused)))
+        msg.values += [KeyValue(key=f"drops/{k}", value=str(n)) for k, n in self.drops.items()]
         return msg
 
     @classmethod
     def from_msg(cls, msg) -> "RecorderStatus":
-        matched = {}
-        for key, value in _values(msg).items():
+        matched, drops = {}, {}
+        values = _values(msg)
+        paused = _flag(values, "paused", "dart/recorder/status")
+        for key, value in values.items():
+            if key == "paused":
+                continue
             try:
-                matched[key] = int(value)
+                number = int(value)
             except ValueError:
                 raise ValueError(
                     f"dart/recorder/status value for {key!r} must be an integer; got {value!r}"
                 ) from None
-        return cls(matched, None if msg.message == "recording" else msg.message)
+            if key.startswith("drops/"):
+                drops[key[len("drops/") :]] = number
+            else:
+                matched[key] = number
+        stopped = None if msg.message in ("recording", "paused") else msg.message
+        return cls(matched, stopped, paused, drops)
 
 
 TRAINER_STATES = ("idle", "training", "done", "failed")
@@ -156,3 +179,80 @@ class TrainerStatus:
             raise ValueError(f"dart/trainer/status value 'round' must be an integer; "
                              f"got {v['round']!r}") from None  # fmt: skip
         return cls(number, v.get("state", "idle"), msg.message, v.get("checkpoint", ""))
+
+
+def _flag(values: dict, key: str, topic: str) -> bool:
+    raw = values.get(key, "false")
+    if raw not in ("true", "false"):
+        raise ValueError(f"{topic} value {key!r} must be 'true' or 'false'; got {raw!r}")
+    return raw == "true"
+
+
+@dataclass(frozen=True)
+class TeleopStatus:
+    """dart/teleop/status: who supervises, what their input does now, the latest episode key."""
+
+    source: str
+    input: str = ""  # what the source reads now: "'i' held", "deadman released: stopped", ...
+    paused: bool = False
+    key: str = ""  # the latest episode key
+    result: str = ""  # what that key did, or why it failed
+    labels: int = 0  # labels published so far
+
+    def to_msg(self):
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        msg = DiagnosticStatus(name="teleop", message=self.input, hardware_id=self.source)
+        msg.values = [KeyValue(key=f.name, value=_text(getattr(self, f.name)))
+                      for f in fields(self)]  # fmt: skip
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg) -> "TeleopStatus":
+        v = _values(msg)
+        try:
+            labels = int(v.get("labels", "0"))
+        except ValueError:
+            raise ValueError(f"dart/teleop/status value 'labels' must be an integer; "
+                             f"got {v['labels']!r}") from None  # fmt: skip
+        return cls(v.get("source", msg.hardware_id), v.get("input", msg.message),
+                   _flag(v, "paused", "dart/teleop/status"), v.get("key", ""),
+                   v.get("result", ""), labels)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class InjectorStatus:
+    """dart/injector/status: the noise model in force and whether it perturbs labels now."""
+
+    mode: str
+    noise_on: bool  # false for mode none, and for gaussian/isotropic with an all-zero Sigma
+    sigma: tuple = ()  # 9 values, row-major
+    beta: float = 0.5
+    epsilon: float = 0.1
+
+    def to_msg(self):
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        msg = DiagnosticStatus(name="injector", message=f"{self.mode}, noise "
+                               f"{'on' if self.noise_on else 'off'}")  # fmt: skip
+        msg.values = [KeyValue(key="mode", value=self.mode),
+                      KeyValue(key="noise_on", value=_text(self.noise_on)),
+                      KeyValue(key="sigma", value=" ".join(repr(float(x)) for x in self.sigma)),
+                      KeyValue(key="beta", value=repr(float(self.beta))),
+                      KeyValue(key="epsilon", value=repr(float(self.epsilon)))]  # fmt: skip
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg) -> "InjectorStatus":
+        v = _values(msg)
+        try:
+            sigma = tuple(float(x) for x in v.get("sigma", "").split())
+            beta, epsilon = float(v.get("beta", "0.5")), float(v.get("epsilon", "0.1"))
+        except ValueError as err:
+            raise ValueError(f"dart/injector/status values sigma, beta and epsilon must be "
+                             f"numbers: {err}") from None  # fmt: skip
+        if sigma and len(sigma) != 9:
+            raise ValueError(f"dart/injector/status value 'sigma' must have 9 numbers; "
+                             f"got {len(sigma)}")  # fmt: skip
+        return cls(v.get("mode", ""), _flag(v, "noise_on", "dart/injector/status"), sigma,
+                   beta, epsilon)  # fmt: skip

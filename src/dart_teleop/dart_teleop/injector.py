@@ -4,6 +4,7 @@
   sub  dart/sigma (Float64MultiArray, latched)  a new Sigma; refused when invalid
   sub  dart/robot/cmd_vel (TwistStamped)        the robot's command, in dagger mode only
   pub  hsr/cmd_vel (TwistStamped)               the executed command, stamped like its label
+  pub  dart/injector/status (DiagnosticStatus)  latched: the noise model and whether noise is on
 
 Every parameter change, from the command line, `ros2 param set` or a Sigma message, goes
 through one validating callback; a refused change leaves the noise model in force untouched.
@@ -13,6 +14,7 @@ import sys
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import (
     SetParametersResult,
@@ -28,6 +30,7 @@ from dart_interface.messages import action_to_twist, sigma_from_msg, stamp_key, 
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.sigma import sigma_from_flat
+from dart_interface.status import InjectorStatus
 from dart_teleop.noise import NOISE_MODES, NoiseConfig, make_noise_model
 
 PENDING_LIMIT = 200  # labels (dagger) or robot commands kept while waiting for their partner
@@ -56,6 +59,20 @@ PARAMS = (
 NAMES = tuple(spec.name for spec in PARAMS)
 
 
+def injector_status(config: NoiseConfig) -> InjectorStatus:
+    """What the operator is told: is the executed command perturbed at all?"""
+    if config.mode in ("gaussian", "isotropic"):
+        noise_on = bool(np.any(config.sigma))
+    elif config.mode == "epsilon_greedy":
+        noise_on = config.epsilon > 0
+    elif config.mode == "dagger":
+        noise_on = config.beta < 1
+    else:
+        noise_on = False
+    return InjectorStatus(config.mode, noise_on, tuple(config.sigma.ravel().tolist()),
+                          config.beta, config.epsilon)  # fmt: skip
+
+
 class Injector(Node):
     def __init__(self, **kwargs):
         super().__init__("injector", **kwargs)
@@ -65,6 +82,8 @@ class Injector(Node):
         self._robot_cmds = {}  # dagger: stamp -> the robot's action
         self._robot_sub = None
         self._timeout_timer = None
+        self._status_pub = self.create_publisher(DiagnosticStatus, names.INJECTOR_STATUS,
+                                                 qos.LATCHED_QOS)  # fmt: skip
         declare_parameters(self, PARAMS)
         self._apply(self._config({}), reseed=True)  # ValueError: bad start-up parameters
         self.add_on_set_parameters_callback(self.validate_callback)
@@ -116,6 +135,7 @@ class Injector(Node):
             seed = self.get_parameter("seed").value
             self.rng = np.random.default_rng(None if seed < 0 else seed)
         self._set_robot_input(self.model.needs_robot)
+        self._status_pub.publish(injector_status(config).to_msg())
 
     def _set_robot_input(self, wanted: bool) -> None:
         """Subscribe to the robot's command only while the mode needs it (dagger)."""

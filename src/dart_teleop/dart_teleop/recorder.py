@@ -253,10 +253,23 @@ class Recorder(Node):
             {self.names[t]: sub.get_publisher_count()
              for t, sub in self.subscriptions_by_topic.items()},
             self.router.stopped,
+            self.router.paused,
+            self.drops(),
         )  # fmt: skip
         if status != self.last_status:
             self.last_status = status
             self.status_pub.publish(status.to_msg())
+
+    def drops(self) -> dict[str, int]:
+        """What this session did not record, so far (the console shows it to the operator)."""
+        records = self.session.manifest.episodes
+        return {
+            "late": sum(r.late for r in records),
+            "duplicates": sum(r.duplicates for r in records),
+            "paused": sum(sum(r.paused.values()) for r in records),
+            "unmatched": sum(sum(r.unmatched.values()) for r in records if r.status != "recording"),
+            "unassigned": self.router.unassigned,
+        }
 
     def housekeeping_callback(self) -> None:
         self.router.tick()
@@ -281,6 +294,7 @@ class Recorder(Node):
     # --- services and injector metadata ------------------------------------------------------
     def pause_callback(self, request, response):
         self.router.paused = request.data
+        self.publish_status()
         response.success, response.message = True, "paused" if request.data else "recording"
         self.get_logger().info(response.message)
         return response

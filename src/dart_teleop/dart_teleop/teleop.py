@@ -1,52 +1,206 @@
-"""The teleop node: the supervisor's clean labels on dart/supervisor/cmd_vel.
+"""The teleop node: the supervisor's clean labels on dart/supervisor/cmd_vel, and the episode keys.
 
 The supervisor is chosen by the `source` parameter from one registry, the entry-point group
-`dart_interface.supervisors` (see dart_interface.supervisors): hsr_sim registers its
-algorithmic expert as `algorithmic`; another package registers its own the same way. Only the
-chosen source is imported: the teleop itself depends on no simulator.
+`dart_interface.supervisors` (see dart_interface.supervisors): `keyboard`, `joy` and `console`
+(dart_teleop), `algorithmic` and `simulated` (hsr_sim's expert, and the expert seen through a
+person's delays). Only the chosen source is imported: the teleop depends on no simulator.
 
-  pub  dart/supervisor/cmd_vel (TwistStamped)  the clean label, stamped like its observation
+Episode keys (dart_interface.keys), from the source's own buttons or from dart/operator/key:
+next (hsr/reset), discard (dart/recorder/discard, then the same start again), pause (recorder
+paused, zero labels), quit (zero label, exit 0).
+
+  pub  dart/supervisor/cmd_vel (TwistStamped)      the clean label, stamped like its observation
+  pub  dart/teleop/status      (DiagnosticStatus)  latched: source, input state, paused, last key
+  sub  dart/operator/key       (String)            episode keys from the console (or anyone)
 """
 
 import sys
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
+from rcl_interfaces.srv import SetParameters
+from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
 
 from dart_interface import names, qos
+from dart_interface.keys import EPISODE_KEYS, check_key
 from dart_interface.messages import command_msg
-from dart_interface.node_main import run_node
+from dart_interface.node_main import POLL, run_node
 from dart_interface.params import ParamSpec, declare_parameters
-from dart_interface.supervisors import SupervisorError, load_supervisor
+from dart_interface.status import EpisodeStatus, TeleopStatus
+from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
 
 PARAMS = (
     ParamSpec("source", "algorithmic", "who supervises: a registered supervisor source "
               "(dart_interface.supervisors entry points)", read_only=True),
+    ParamSpec("sim_node", "sim", "the sim node whose seed `discard` sets to re-record a start",
+              read_only=True),
 )  # fmt: skip
+SERVICE_TIMEOUT = 2.0  # s a key waits for its service before it says the service is missing
 
 
 class Teleop(Node):
     def __init__(self, **kwargs):
         super().__init__("teleop", **kwargs)
-        source = declare_parameters(self, PARAMS)["source"]
+        source = self._source_name()
         try:
             factory = load_supervisor(source)
         except SupervisorError as err:
             raise ValueError(str(err)) from err
+        values = declare_parameters(self, PARAMS + tuple(getattr(factory, "PARAMS", ())))
+        self.source_name = source
         self.labels = 0
+        self.quit = False
+        self.paused = False
+        self.episode = None  # the latest EpisodeStatus
+        self.status = TeleopStatus(source)
         self.pub = self.create_publisher(TwistStamped, names.SUPERVISOR_CMD, qos.COMMAND_QOS)
+        self.status_pub = self.create_publisher(DiagnosticStatus, names.TELEOP_STATUS,
+                                                qos.LATCHED_QOS)  # fmt: skip
+        self.reset_client = self.create_client(Trigger, names.RESET)
+        self.discard_client = self.create_client(Trigger, names.RECORDER_DISCARD)
+        self.pause_client = self.create_client(SetBool, names.RECORDER_PAUSE)
+        self.seed_client = self.create_client(SetParameters,
+                                              f"{values['sim_node']}/set_parameters")  # fmt: skip
+        self.create_subscription(String, names.OPERATOR_KEY, self.key_callback, 10)
+        self.create_subscription(DiagnosticStatus, names.EPISODE, self.episode_callback,
+                                 qos.LATCHED_QOS)  # fmt: skip
         self.source = factory(self, self.publish_label)
+        self.create_timer(0.2, self.publish_status)
+        self.publish_status()
         self.get_logger().info(f"source={source}")
 
+    def _source_name(self) -> str:
+        override = self._parameter_overrides.get("source")
+        return override.value if override is not None else PARAMS[0].default
+
+    # --- labels ---------------------------------------------------------------------------
     def publish_label(self, stamp, action: np.ndarray) -> None:
         self.pub.publish(command_msg(stamp, action))
         self.labels += 1
 
+    def episode_callback(self, msg: DiagnosticStatus) -> None:
+        try:
+            self.episode = EpisodeStatus.from_msg(msg)
+        except ValueError as err:
+            self.get_logger().error(f"hsr/episode: {err}", throttle_duration_sec=5.0)
+
+    # --- episode keys ---------------------------------------------------------------------
+    def key_callback(self, msg: String) -> None:
+        self.request_episode_key(msg.data.strip(), origin=names.OPERATOR_KEY)
+
+    def request_episode_key(self, key: str, origin: str = "") -> None:
+        """Carry out an episode key; callable from any thread (a source's reader)."""
+        try:
+            check_key(key)
+        except ValueError as err:
+            self.get_logger().error(f"{origin or 'episode key'}: {err}")
+            self._report(key, f"refused: {err}")
+            return
+        getattr(self, f"_key_{key}")()
+
+    def _key_next(self) -> None:
+        self._call(self.reset_client, Trigger.Request(), "next")
+
+    def _key_discard(self) -> None:
+        seed = self.episode.seed if self.episode is not None else None
+
+        def discarded(response):
+            if seed is None or seed < 0:
+                self._call(self.reset_client, Trigger.Request(), "discard",
+                           prefix=f"{response.message}; ")  # fmt: skip
+                return
+            param = Parameter("seed", Parameter.Type.INTEGER, seed).to_parameter_msg()
+            self._call(self.seed_client, SetParameters.Request(parameters=[param]), "discard",
+                       then=lambda _: self._call(self.reset_client, Trigger.Request(), "discard",
+                                                 prefix=f"{response.message}; re-recording "
+                                                        f"seed {seed}: "))  # fmt: skip
+
+        self._call(self.discard_client, Trigger.Request(), "discard", then=discarded)
+
+    def _key_pause(self) -> None:
+        self.paused = not self.paused
+        if hasattr(self.source, "set_paused"):
+            self.source.set_paused(self.paused)
+        self._call(self.pause_client, SetBool.Request(data=self.paused), "pause")
+        self._report("pause", "paused: robot stopped, not recording" if self.paused
+                     else "resumed")  # fmt: skip
+
+    def _key_quit(self) -> None:
+        self._close_source()
+        self.quit = True
+        self._report("quit", "quitting")
+
+    def _call(self, client, request, key: str, *, then=None, prefix: str = "") -> None:
+        if not client.service_is_ready():
+            self._report(key, f"{prefix}no {client.srv_name} service: is that node running?")
+            return
+        future = client.call_async(request)
+
+        def done(f):
+            response = f.result()
+            ok = getattr(response, "success", True)
+            if isinstance(response, SetParameters.Response):
+                ok = all(r.successful for r in response.results)
+            text = getattr(response, "message", "") or ("ok" if ok else "failed")
+            if ok and then is not None:
+                then(response)
+                return
+            self._report(key, f"{prefix}{text}")
+
+        future.add_done_callback(done)
+
+    def _report(self, key: str, result: str) -> None:
+        self.get_logger().info(f"{key}: {result}")
+        self.status = TeleopStatus(self.source_name, self.status.input, self.paused, key, result,
+                                   self.labels)  # fmt: skip
+        self.status_pub.publish(self.status.to_msg())
+
+    def publish_status(self) -> None:
+        status = TeleopStatus(self.source_name, getattr(self.source, "input", "running"),
+                              self.paused, self.status.key, self.status.result,
+                              self.labels)  # fmt: skip
+        if (status.input, status.paused) != (self.status.input, self.status.paused):
+            self.status_pub.publish(status.to_msg())
+        self.status = status
+
+    def _close_source(self) -> None:
+        if hasattr(self.source, "close"):
+            self.source.close()
+        self.pub.wait_for_all_acked(Duration(seconds=0.5))  # the zero label reaches the injector
+
+    def destroy_node(self):
+        """Exit, Ctrl-C, SIGTERM and a crash in a callback all end with a zero label."""
+        self._close_source()
+        super().destroy_node()
+
+
+def _step(node: Teleop, executor):
+    return None if node.quit else POLL
+
+
+def help_params() -> tuple[ParamSpec, ...]:
+    """The parameters of every registered source, for `--help` (each applies to its source)."""
+    found = {}
+    for name in supervisor_names():
+        try:
+            specs = getattr(load_supervisor(name), "PARAMS", ())
+        except SupervisorError:
+            continue
+        found.update({spec.name: spec for spec in specs})
+    return tuple(found.values())
+
 
 def main(args=None):
-    return run_node(Teleop, "teleop", args, params=PARAMS, doc=__doc__)
+    return run_node(Teleop, "teleop", args, params=PARAMS + help_params(), doc=__doc__,
+                    step=_step)  # fmt: skip
 
 
 if __name__ == "__main__":
     sys.exit(main())
+
+__all__ = ["EPISODE_KEYS", "PARAMS", "Teleop", "main"]

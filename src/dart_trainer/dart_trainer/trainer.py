@@ -44,6 +44,8 @@ PARAMS = (
     ParamSpec("epochs", 30, "most training epochs", low=1, high=100_000),
     ParamSpec("seed", 0, "training seed", low=0, high=2**31 - 1),
     ParamSpec("train_after", Parameter.Type.INTEGER_ARRAY, "ended-episode counts to train at"),
+    ParamSpec("label_offset", 0, "pair frame i's image with frame i+k's label (a human "
+              "supervisor's reaction delay, in frames; the authors used 5)", low=0, high=1000),
 )  # fmt: skip
 
 
@@ -110,6 +112,7 @@ class Trainer(Node):
             "alpha": self._value("alpha"),
             "relative": self._value("relative"),
             "heldout_fraction": self._value("heldout_fraction"),
+            "label_offset": self._value("label_offset"),
             "train_config": TrainConfig(
                 epochs=self._value("epochs"), seed=self._value("seed"), progress=False
             ),

@@ -1,0 +1,168 @@
+"""The base of the supervisor sources a person drives: the held command and its stop rules.
+
+Part of the contract (like the source registry, dart_interface.supervisors): the teleop's
+keyboard, joy and console sources and hsr_sim's simulated human all stand on it, and a source
+of another package (a real robot's expert, a VR controller) gets the same stop rules.
+
+A device (keyboard, joystick, browser console, simulated human) only says what the operator
+does now: `HumanSource.set_command(action, hold=s, input=...)` from any thread (a key-reading
+thread, a Joy callback, a browser message), `stop(reason)` on a release. The source turns that
+into labels on the contract's terms:
+
+- one label per observation (each new `hsr/head_camera/camera_info` stamp: the frame the
+  operator sees), stamped like that observation, so the recorder pairs it with its image;
+- at once, stamped like the latest observation, whenever the command changes: a release or a
+  timeout reaches `hsr/cmd_vel` without waiting for the next frame;
+- zero once a command's `hold` runs out (no key for a timeout, a stale Joy): checked every
+  POLL_PERIOD, so a timeout is seen at most that late; zero while paused; zero on close.
+
+`HeldCommand` is the ROS-free core (a clock is injected for tests).
+"""
+
+import math
+import queue
+import threading
+import time
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo
+
+from dart_interface import names, qos
+from dart_interface.actions import limits as action_limits
+from dart_interface.messages import stamp_key
+from dart_interface.params import ParamSpec
+
+__all__ = ["POLL_PERIOD", "HeldCommand", "HumanSource"]
+
+POLL_PERIOD = 0.01  # s between expiry checks
+
+
+class HeldCommand:
+    """The operator's command as of now: the latest one set, zero once its hold runs out."""
+
+    def __init__(self, limits=None, clock=time.monotonic):
+        self.limits = action_limits() if limits is None else np.asarray(limits, dtype=float)
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._action = np.zeros(len(self.limits))
+        self._expires = math.inf
+        self.input = "no input yet"
+
+    def set(self, action, *, hold: float = math.inf, input: str = "") -> np.ndarray:
+        """Hold `action` (clipped to the limits) for `hold` seconds; the clipped action.
+
+        ValueError, naming the field, for a wrong size or a non-finite value: the held command
+        stays as it was."""
+        action = np.asarray(action, dtype=float)
+        if action.shape != self.limits.shape:
+            raise ValueError(f"command must have {len(self.limits)} values [vx, vy, wz]; "
+                             f"got shape {action.shape}")  # fmt: skip
+        if not np.isfinite(action).all():
+            raise ValueError(f"command must be finite; got {action.tolist()}")
+        action = np.clip(action, -self.limits, self.limits)
+        with self._lock:
+            self._action, self._expires = action, self.clock() + hold
+            self.input = input or ("moving" if action.any() else "stopped")
+        return action
+
+    def stop(self, reason: str = "stopped") -> None:
+        with self._lock:
+            self._action, self._expires = np.zeros(len(self.limits)), math.inf
+            self.input = reason
+
+    def current(self) -> np.ndarray:
+        """The command in force now (a copy): zero once the hold ran out."""
+        with self._lock:
+            if self.clock() >= self._expires:
+                if self._action.any():
+                    self.input = f"{self.input}: timed out, stopped"
+                self._action, self._expires = np.zeros(len(self.limits)), math.inf
+            return self._action.copy()
+
+
+class HumanSource:
+    """Base of the sources a person (or a model of one) drives; see the module doc.
+
+    Subclasses read their device and call `set_command` / `stop` / `episode_key`. `PARAMS` are
+    their own parameters: the teleop declares them with its own (so `--help` and the unknown-
+    parameter check know them), and the subclass reads them with `node.get_parameter`.
+    """
+
+    PARAMS: tuple[ParamSpec, ...] = ()
+    KEY_HELP = ""  # what the operator presses, printed by the teleop and the session command
+
+    def __init__(self, node: Node, publish):
+        self.node, self._publish = node, publish
+        self.held = HeldCommand()
+        self.stamp = None  # the latest observation's stamp
+        self._stamp_key = None
+        self.sent = None  # the latest label published
+        self.paused = False
+        self.closed = False
+        self._keys = queue.SimpleQueue()  # episode keys from device threads
+        node.create_subscription(CameraInfo, names.CAMERA_INFO, self._observation_callback,
+                                 qos.SENSOR_QOS)  # fmt: skip
+        # A command set from another thread wakes the executor at once through this.
+        self._wake = node.create_guard_condition(self._flush)
+        node.create_timer(POLL_PERIOD, self._flush)
+
+    # --- what devices call (any thread) -------------------------------------------------
+    def set_command(self, action, *, hold: float = math.inf, input: str = "") -> None:
+        try:
+            self.held.set(action, hold=hold, input=input)
+        except ValueError as err:
+            self.node.get_logger().error(f"operator command refused: {err}",
+                                         throttle_duration_sec=1.0)  # fmt: skip
+            self.held.stop(f"refused: {err}")
+        self._wake.trigger()
+
+    def stop(self, reason: str = "stopped") -> None:
+        self.held.stop(reason)
+        self._wake.trigger()
+
+    def episode_key(self, key: str) -> None:
+        """Hand an episode key to the teleop node, which carries it out on its executor."""
+        self._keys.put(key)
+        self._wake.trigger()
+
+    # --- the teleop node calls these ------------------------------------------------------
+    def set_paused(self, paused: bool) -> None:
+        self.paused = paused
+        self._wake.trigger()
+
+    def close(self) -> None:
+        """Send a zero label (the node is going away). Idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        self.held.stop("closed")
+        if self.stamp is not None:
+            self._send(np.zeros(len(self.held.limits)))
+
+    @property
+    def input(self) -> str:
+        return self.held.input
+
+    # --- internals --------------------------------------------------------------------------
+    def _observation_callback(self, msg: CameraInfo) -> None:
+        key = stamp_key(msg.header)
+        if key == self._stamp_key:
+            return  # the sim resent an observation: its label went out already
+        self.stamp, self._stamp_key = msg.header.stamp, key
+        self._send(self._action())
+
+    def _flush(self) -> None:
+        while not self._keys.empty():
+            self.node.request_episode_key(self._keys.get(), origin=type(self).__name__)
+        action = self._action()
+        if self.stamp is not None and (self.sent is None or not np.array_equal(action, self.sent)):
+            self._send(action)
+
+    def _action(self) -> np.ndarray:
+        action = self.held.current()
+        return np.zeros_like(action) if self.paused or self.closed else action
+
+    def _send(self, action: np.ndarray) -> None:
+        self.sent = action
+        self._publish(self.stamp, action)

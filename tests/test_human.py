@@ -1,0 +1,193 @@
+"""The parts every human source shares, without ROS: the held command and its stop rules, the
+simulated person, the episode keys, the operator-facing statuses, and the session's plan."""
+
+import math
+import types
+
+import numpy as np
+import pytest
+
+from dart_bringup import session
+from dart_interface.keys import EPISODE_KEYS, check_key
+from dart_interface.status import InjectorStatus, RecorderStatus, TeleopStatus
+from dart_interface.human import HeldCommand
+from dart_teleop.keymap import MOVE_BINDINGS, Speeds
+from hsr_sim.human import PersonModel
+
+
+class FakeClock:
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_a_held_command_lasts_its_hold_then_is_zero():
+    clock = FakeClock()
+    held = HeldCommand(clock=clock)
+    held.set([0.1, 0.0, -0.05], hold=0.5, input="'i' held")
+    clock.now = 0.49
+    assert held.current().tolist() == [0.1, 0.0, -0.05]
+    clock.now = 0.5
+    assert held.current().tolist() == [0.0, 0.0, 0.0]
+    assert "timed out" in held.input
+    held.set([0.1, 0.0, 0.0])  # no hold: until the next call
+    clock.now = 1e6
+    assert held.current()[0] == 0.1
+
+
+def test_a_held_command_is_clipped_and_a_bad_one_refused_naming_the_field():
+    held = HeldCommand()
+    assert held.set([5.0, -5.0, 1.0]).tolist() == [0.2, -0.2, 0.2]
+    with pytest.raises(ValueError, match=r"command must be finite"):
+        held.set([math.nan, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"command must have 3 values \[vx, vy, wz\]"):
+        held.set([0.1, 0.0])
+    assert held.current().tolist() == [0.2, -0.2, 0.2]  # the refused ones changed nothing
+    held.stop("released")
+    assert held.current().tolist() == [0.0, 0.0, 0.0] and held.input == "released"
+
+
+def test_keyboard_speeds_scale_and_stay_under_the_limits():
+    speeds = Speeds()
+    assert speeds.action("i").tolist() == [0.2, 0.0, 0.0]
+    assert speeds.action("J").tolist() == [0.0, 0.2, 0.0]  # Shift strafes
+    assert speeds.action("j").tolist() == [0.0, 0.0, 0.2]
+    assert speeds.action("?") is None
+    assert speeds.scale("q") and speeds.linear == 0.2  # capped at the limit
+    assert speeds.scale("x") and speeds.linear == pytest.approx(0.18)
+    assert speeds.scale("c") and speeds.angular == pytest.approx(0.18)
+    assert not speeds.scale("i")
+    assert set("uiojklm,.") <= set(MOVE_BINDINGS)
+
+
+def test_the_person_answers_what_the_expert_said_a_reaction_delay_ago():
+    person = PersonModel(reaction_delay=0.3, update_rate=1000.0, imprecision=0.0)
+    labels = {round(0.1 * k, 1): np.array([0.01 * k, 0.0, 0.0]) for k in range(20)}
+    commands = {t: person.observe(t, label) for t, label in labels.items()}
+    assert commands[0.0].tolist() == [0.0, 0.0, 0.0]  # nothing perceived yet: still
+    assert commands[0.2].tolist() == [0.0, 0.0, 0.0]
+    for t in (0.3, 0.9, 1.5):
+        assert commands[t] == pytest.approx(labels[round(t - 0.3, 1)])
+
+
+def test_the_person_holds_a_command_between_updates():
+    person = PersonModel(reaction_delay=0.0, update_rate=2.0, imprecision=0.0)
+    out = [person.observe(0.1 * k, [0.01 * k, 0.0, 0.0])[0] for k in range(12)]
+    # updates at t = 0, 0.5, 1.0: held in between
+    assert out == pytest.approx([0.0] * 5 + [0.05] * 5 + [0.10] * 2)
+
+
+def test_the_persons_imprecision_grows_with_the_command():
+    person = PersonModel(reaction_delay=0.0, update_rate=1e6, imprecision=0.1, seed=3)
+    big = np.array([person.observe(k * 1e-3, [0.2, 0.02, 0.0]) for k in range(4000)])
+    assert big[:, 0].std() == pytest.approx(0.02, rel=0.1)  # 10% of 0.2
+    assert big[:, 1].std() == pytest.approx(0.002, rel=0.1)  # 10% of 0.02
+    assert np.all(big[:, 2] == 0.0)  # no command, no error
+    person.reset()
+    assert person.observe(10.0, [0.2, 0.0, 0.0]).tolist() != [0.0, 0.0, 0.0]  # delay 0
+
+
+def test_the_person_model_refuses_impossible_figures():
+    with pytest.raises(ValueError, match="update_rate > 0"):
+        PersonModel(update_rate=0.0)
+
+
+def test_episode_keys_are_one_vocabulary():
+    assert EPISODE_KEYS == ("next", "discard", "pause", "quit")
+    assert check_key("next") == "next"
+    with pytest.raises(ValueError, match=r"episode key must be one of \['next'"):
+        check_key("nxt")
+
+
+def test_operator_statuses_round_trip():
+    teleop = TeleopStatus("keyboard", "'i' held", True, "pause", "paused", 12)
+    assert TeleopStatus.from_msg(teleop.to_msg()) == teleop
+    injector = InjectorStatus("gaussian", True, tuple(np.eye(3).ravel() * 1e-3), 0.5, 0.1)
+    assert InjectorStatus.from_msg(injector.to_msg()) == injector
+    recorder = RecorderStatus({"/hsr/cmd_vel": 1}, None, True, {"late": 2, "duplicates": 0})
+    back = RecorderStatus.from_msg(recorder.to_msg())
+    assert back == recorder and back.message == "paused"
+
+
+def test_a_bad_operator_status_names_its_value():
+    msg = TeleopStatus("joy").to_msg()
+    msg.values[[v.key for v in msg.values].index("paused")].value = "maybe"
+    with pytest.raises(ValueError, match=r"dart/teleop/status value 'paused' must be 'true'"):
+        TeleopStatus.from_msg(msg)
+    msg = InjectorStatus("gaussian", True, (0.0,) * 9).to_msg()
+    msg.values[2].value = "1 2 3"
+    with pytest.raises(ValueError, match=r"'sigma' must have 9 numbers; got 3"):
+        InjectorStatus.from_msg(msg)
+
+
+def _args(tmp_path, *argv):
+    return session.parser().parse_args(["--data-dir", str(tmp_path), *argv])
+
+
+@pytest.mark.parametrize(
+    ("argv", "error"),
+    [
+        (["--mode", "dagger"], "DAgger needs a learned policy"),
+        (["--mode", "dart9"], "--mode must be one of"),
+        (["--source", "telepathy"], "--source must be one of"),
+        (["--source", "keyboard", "--lockstep"], "a person needs the sim in real time"),
+        (["--image", "big"], "--image must be WIDTHxHEIGHT"),
+        (["-p", "key_timeout"], "--source-param must be NAME:=VALUE"),
+        (["--train-after", "1"], "--train-after must be >= 2"),
+        (["--rate", "1000"], r"--rate must be in \[0.5, 200\]"),
+    ],
+)
+def test_the_session_refuses_bad_arguments_naming_them(tmp_path, argv, error):
+    with pytest.raises(session.SessionError, match=error):
+        session.plan(_args(tmp_path, *argv))
+
+
+def test_a_dart_session_plans_the_trainer_and_a_human_label_offset(tmp_path):
+    plan = session.plan(_args(tmp_path, "--source", "console", "--mode", "dart", "--session",
+                              "s", "--train-after", "4", "--host", "0.0.0.0"))  # fmt: skip
+    specs = {s.executable: s for s in plan["specs"]}
+    assert set(specs) == {"recorder", "sim", "injector", "teleop", "console", "trainer"}
+    assert specs["sim"].params["lockstep"] is False  # a person drives the sim in real time
+    assert specs["injector"].params["mode"] == "gaussian"
+    trainer = specs["trainer"].params
+    assert trainer["train_after"] == [4] and trainer["alpha"] == 3.0
+    assert trainer["label_offset"] == 2  # 0.25 s at 10 Hz, rounded
+    token = specs["console"].params["token"]
+    assert len(token) >= 16 and plan["url"].endswith(f"?token={token}")
+    assert not specs["teleop"].terminal
+    keyboard = session.plan(_args(tmp_path, "--session", "k"))
+    teleop = next(s for s in keyboard["specs"] if s.executable == "teleop")
+    assert teleop.terminal and "trainer" not in {s.executable for s in keyboard["specs"]}
+    assert "token" not in keyboard["url"]  # loopback: no token needed
+
+
+def test_a_session_never_overwrites_one(tmp_path):
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(session.SessionError, match="exists already"):
+        session.plan(_args(tmp_path, "--session", "taken"))
+
+
+def test_the_session_prints_each_sources_key_map():
+    assert "Ctrl-C" in session.key_help("keyboard")
+    assert session.key_help("simulated").startswith("simulated human")
+
+
+def test_the_summary_counts_kept_discarded_and_cut_short(tmp_path):
+    from dart_interface.manifest import EpisodeRecord, Manifest, write_manifest
+
+    root = tmp_path / "s"
+    root.mkdir()
+    records = [EpisodeRecord(episode=0, dir="episode_0000", steps=40, success=True,
+                             status="complete"),
+               EpisodeRecord(episode=1, dir="discarded/episode_0001", steps=12,
+                             status="discarded"),
+               EpisodeRecord(episode=2, dir="episode_0002", steps=7, status="complete",
+                             late=1)]  # fmt: skip
+    write_manifest(root, Manifest(session="s", storage="mcap", episodes=records))
+    monitor = types.SimpleNamespace(rounds=[(1, np.eye(3) * 1e-3)])
+    spec = session.SessionSpec(tmp_path, "s")
+    text = "\n".join(session.summary(spec, monitor, {"teleop": 0}, tmp_path, horizon=300))
+    assert "2 episodes kept" in text and "1 discarded" in text and "1/2 successful" in text
+    assert "1 cut short" in text and "1 late" in text and "round 1 Sigma diag [0.001" in text

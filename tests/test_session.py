@@ -1,0 +1,156 @@
+"""The session command end to end with the simulated human: real DDS, the real sim, real bags
+read back with rosbags (a reader we did not write).
+
+- in real time, its episodes' bags pass the algorithmic ones' checks: every observation but the
+  terminal one has its label and its executed command, stamped alike;
+- episode keys from dart/operator/key (what the console's buttons send): pause, discard and
+  re-record the same start, quit; and a DART round inside the session: the trainer fits after
+  the first episodes, publishes Sigma, and later episodes are recorded with it.
+"""
+
+import re
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from rosbags.highlevel import AnyReader
+from std_msgs.msg import String
+
+from dart_bringup.probe import EpisodeProbe
+from dart_interface import names, qos
+from dart_interface.manifest import read_manifest
+from dart_interface.status import TeleopStatus, TrainerStatus
+from dart_teleop.bag import TYPESTORE
+
+pytestmark = pytest.mark.graph
+
+
+def session_command(tmp_path, *argv):
+    return [sys.executable, "-m", "dart_bringup.session", "--data-dir", str(tmp_path / "data"),
+            "--session", "s", "--no-console", "--source", "simulated", *argv]  # fmt: skip
+
+
+def stamps_by_topic(bag_dir) -> dict[str, list[int]]:
+    found = {}
+    with AnyReader([bag_dir], default_typestore=TYPESTORE) as reader:
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            if hasattr(msg, "header"):
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                found.setdefault(connection.topic, []).append(stamp)
+    return found
+
+
+def test_a_real_time_simulated_human_session_records_whole_episodes(tmp_path):
+    run = subprocess.run(
+        session_command(tmp_path, "--episodes", "2", "--horizon", "40", "--image", "48x48",
+                        "-p", "next_delay:=0.2"),
+        capture_output=True, text=True, timeout=240, cwd=tmp_path,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "in real time at 10 Hz" in run.stdout
+    assert "summary: 2 episodes kept" in run.stdout, run.stdout
+    records = read_manifest(tmp_path / "data" / "s").episodes
+    assert [r.status for r in records] == ["complete", "complete"]
+    for record in records:
+        assert not any(record.unmatched.values()), record.unmatched
+        stamps = stamps_by_topic(tmp_path / "data" / "s" / record.dir)
+        images = set(stamps["/hsr/head_camera/image_raw"])
+        labels, executed = set(stamps["/dart/supervisor/cmd_vel"]), set(stamps["/hsr/cmd_vel"])
+        assert len(images) == record.steps + 1  # the first observation and one per step
+        terminal = max(images)  # the observation that ends the episode answers nothing
+        assert images - {terminal} <= labels and images - {terminal} <= executed
+        assert labels <= images and executed <= images
+
+
+class KeyProbe(EpisodeProbe):
+    def __init__(self, context):
+        super().__init__(context, "key_probe")
+        self.teleop = None
+        self.trainer = TrainerStatus()
+        self.keys = self.node.create_publisher(String, names.OPERATOR_KEY, 10)
+        self.subscribe(DiagnosticStatus, names.TELEOP_STATUS, self._teleop, qos.LATCHED_QOS)
+        self.subscribe(DiagnosticStatus, names.TRAINER_STATUS, self._trainer, qos.LATCHED_QOS)
+
+    def _teleop(self, msg):
+        self.teleop = TeleopStatus.from_msg(msg)
+
+    def _trainer(self, msg):
+        self.trainer = TrainerStatus.from_msg(msg)
+
+    def press(self, key: str) -> None:
+        self.wait(lambda: self.keys.get_subscription_count() >= 1, 30, "the teleop to listen")
+        self.keys.publish(String(data=key))
+
+
+def read_domain(process, lines: list) -> int:
+    """The session's ROS_DOMAIN_ID, from its first lines; the rest keep being collected."""
+    found = threading.Event()
+    domain = []
+
+    def pump():
+        for line in process.stdout:
+            lines.append(line)
+            if not found.is_set() and (m := re.search(r"ROS_DOMAIN_ID=(\d+)", line)):
+                domain.append(int(m.group(1)))
+                found.set()
+
+    threading.Thread(target=pump, daemon=True).start()
+    assert found.wait(60), "".join(lines)
+    return domain[0]
+
+
+def test_episode_keys_and_a_dart_round_inside_a_session(tmp_path):
+    lines = []
+    process = subprocess.Popen(
+        session_command(tmp_path, "--mode", "dart3", "--lockstep", "--train-after", "3",
+                        "--epochs", "2", "--horizon", "60", "--image", "48x48",
+                        "-p", "next_delay:=0.3"),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+    )  # fmt: skip
+    context = rclpy.Context()
+    try:
+        rclpy.init(context=context, domain_id=read_domain(process, lines))
+        probe = KeyProbe(context)
+        running = lambda episode: lambda: (  # noqa: E731
+            episode in probe.statuses and probe.statuses[episode].step >= 5
+            and not probe.statuses[episode].done
+        )  # fmt: skip
+        probe.wait(running(1), 120, "episode 1 to run")
+        seed = probe.statuses[1].seed
+        probe.press("discard")
+        probe.wait(lambda: 2 in probe.statuses, 60, "the re-recorded episode")
+        assert probe.statuses[2].seed == seed  # the same start again
+        probe.press("pause")
+        probe.wait(lambda: probe.teleop is not None and probe.teleop.paused
+                   and probe.recorder.paused, 30, "the pause")  # fmt: skip
+        probe.press("pause")
+        probe.wait(lambda: not probe.teleop.paused and not probe.recorder.paused, 30, "resume")
+        probe.wait(lambda: probe.trainer.state == "done", 300, "the trainer's first round")
+        after = max(probe.statuses) + 1  # starts after the round: recorded with its Sigma
+        probe.wait(lambda: after in probe.statuses and probe.statuses[after].done, 120,
+                   f"episode {after} to end")  # fmt: skip
+        probe.press("quit")
+        assert process.wait(60) == 0, "".join(lines)
+    finally:
+        if process.poll() is None:
+            process.kill()
+        context.try_shutdown()
+    time.sleep(0.1)
+    output = "".join(lines)
+    assert "discard: moved to discarded/episode_0001" in output, output
+    assert "summary: round 1 Sigma diag" in output
+    records = read_manifest(tmp_path / "data" / "s").episodes
+    by_status = {}
+    for record in records:
+        by_status.setdefault(record.status, []).append(record)
+    assert [r.seed for r in by_status["discarded"]] == [seed]
+    assert [r.seed for r in records].count(seed) == 2
+    later = [r for r in records if r.status == "complete" and r.episode >= after]
+    assert later and all(r.mode == "gaussian" and any(r.sigma) for r in later)
+    first = [r for r in records if r.episode == 0]
+    assert not any(first[0].sigma)  # no noise before the first round
