@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from dart_bringup import session
+from dart_interface.human import HeldCommand
 from dart_interface.keys import EPISODE_KEYS, check_key
 from dart_interface.status import InjectorStatus, RecorderStatus, TeleopStatus
-from dart_interface.human import HeldCommand
 from dart_teleop.keymap import MOVE_BINDINGS, Speeds
 from hsr_sim.human import PersonModel
 

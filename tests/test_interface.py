@@ -135,7 +135,8 @@ def test_the_registry_lists_the_sims_expert_without_importing_it():
 
 
 def test_the_registry_refuses_unknown_and_duplicate_sources(monkeypatch):
-    with pytest.raises(supervisors.SupervisorError, match=r"one of \['algorithmic', 'console', .*\]; got 'kb'"):
+    unknown = r"one of \['algorithmic', 'console', .*\]; got 'kb'"
+    with pytest.raises(supervisors.SupervisorError, match=unknown):
         supervisors.load_supervisor("kb")
     twice = [
         importlib.metadata.EntryPoint("x", "a.b:C", names.SUPERVISOR_GROUP),

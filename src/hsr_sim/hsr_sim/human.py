@@ -29,9 +29,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
 from dart_interface import names, qos
+from dart_interface.human import HumanSource
 from dart_interface.params import ParamSpec
 from dart_interface.status import EpisodeStatus
-from dart_interface.human import HumanSource
 from hsr_sim.supervisor import ExpertSource
 
 __all__ = ["PersonModel", "SimulatedHuman"]
