@@ -102,7 +102,7 @@ def test_episode_keys_are_one_vocabulary():
 
 
 def test_operator_statuses_round_trip():
-    teleop = TeleopStatus("keyboard", "'i' held", True, "pause", "paused", 12)
+    teleop = TeleopStatus("keyboard", "'i' held", True, "pause", "paused", 12, 2)
     assert TeleopStatus.from_msg(teleop.to_msg()) == teleop
     injector = InjectorStatus("gaussian", True, tuple(np.eye(3).ravel() * 1e-3), 0.5, 0.1)
     assert InjectorStatus.from_msg(injector.to_msg()) == injector
@@ -191,3 +191,10 @@ def test_the_summary_counts_kept_discarded_and_cut_short(tmp_path):
     text = "\n".join(session.summary(spec, monitor, {"teleop": 0}, tmp_path, horizon=300))
     assert "2 episodes kept" in text and "1 discarded" in text and "1/2 successful" in text
     assert "1 cut short" in text and "1 late" in text and "round 1 Sigma diag [0.001" in text
+
+
+def test_an_empty_string_parameter_reaches_the_node_as_one():
+    from dart_bringup.launch import ros_args
+
+    # rcl refuses `-p token:=`; the console's token is empty on loopback
+    assert ros_args({"token": "", "host": "127.0.0.1"})[1:3] == ["-p", 'token:=""']

@@ -16,6 +16,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from dart_bringup.launch import NodeProcess, ros_args
 from dart_bringup.probe import SimProbe
+from dart_interface.status import RecorderStatus
 from dart_teleop.bag import TYPESTORE
 
 pytestmark = pytest.mark.graph
@@ -288,7 +289,7 @@ def test_recorder_status_counts_the_publishers_it_is_matched_with(domain, ros_co
     probe.node.create_subscription(
         DiagnosticStatus,
         "dart/recorder/status",
-        lambda msg: latest.update({kv.key: int(kv.value) for kv in msg.values}),
+        lambda msg: latest.update(RecorderStatus.from_msg(msg).matched),
         latched,
     )
     label = "/dart/supervisor/cmd_vel"

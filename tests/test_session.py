@@ -130,7 +130,8 @@ def test_episode_keys_and_a_dart_round_inside_a_session(tmp_path):
                    and probe.recorder.paused, 30, "the pause")  # fmt: skip
         probe.press("pause")
         probe.wait(lambda: not probe.teleop.paused and not probe.recorder.paused, 30, "resume")
-        probe.wait(lambda: probe.trainer.state == "done", 300, "the trainer's first round")
+        probe.wait(lambda: probe.trainer.state in ("done", "failed"), 300, "the first round")
+        assert probe.trainer.state == "done", probe.trainer.message
         after = max(probe.statuses) + 1  # starts after the round: recorded with its Sigma
         probe.wait(lambda: after in probe.statuses and probe.statuses[after].done, 120,
                    f"episode {after} to end")  # fmt: skip

@@ -79,6 +79,8 @@ def ros_value(value) -> str:
     """
     if isinstance(value, bool):
         return "true" if value else "false"
+    if isinstance(value, str) and not value:
+        return '""'  # rcl refuses `-p name:=` with nothing after it
     if isinstance(value, float | np.floating):
         return np.format_float_positional(float(value), trim="0")
     if isinstance(value, list | tuple | np.ndarray):

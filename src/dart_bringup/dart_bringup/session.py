@@ -297,6 +297,15 @@ def main(argv=None) -> int:
             with run_graph(specs, domain=domain, log_dir=log_dir, stop_first=STOP_FIRST) as driver:
                 graph, monitor = driver.graph, Monitor(driver)
                 driver.wait_ready()
+                # The teleop hears the frames, and its labels reach the injector and the
+                # recorder (as the teleop's own publisher counts them), else the first frames
+                # of episode 0 go unlabelled or unexecuted.
+                node = driver.node
+                frames = names.OBJECTS if args.source == "algorithmic" else names.CAMERA_INFO
+                driver.wait(lambda: node.count_subscribers(frames) >= 2
+                            and monitor.teleop is not None and monitor.teleop.listeners >= 2,
+                            60, "the teleop to reach the injector and the recorder")  # fmt: skip
+                driver.spin_for(0.5)  # discovery seen here; matching follows within moments
                 for line in key_help(args.source).splitlines():
                     print(line + "\r", flush=True)
                 driver.reset()

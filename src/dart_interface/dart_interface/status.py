@@ -27,11 +27,15 @@ def _int(values: dict, key: str, default=None) -> int:
         raise ValueError(f"hsr/episode value {key!r} must be an integer; got {raw!r}") from None
 
 
-def _bool(values: dict, key: str) -> bool:
+def _flag(values: dict, key: str, topic: str) -> bool:
     raw = values.get(key, "false")
     if raw not in ("true", "false"):
-        raise ValueError(f"hsr/episode value {key!r} must be 'true' or 'false'; got {raw!r}")
+        raise ValueError(f"{topic} value {key!r} must be 'true' or 'false'; got {raw!r}")
     return raw == "true"
+
+
+def _bool(values: dict, key: str) -> bool:
+    return _flag(values, key, "hsr/episode")
 
 
 @dataclass(frozen=True)
@@ -181,13 +185,6 @@ class TrainerStatus:
         return cls(number, v.get("state", "idle"), msg.message, v.get("checkpoint", ""))
 
 
-def _flag(values: dict, key: str, topic: str) -> bool:
-    raw = values.get(key, "false")
-    if raw not in ("true", "false"):
-        raise ValueError(f"{topic} value {key!r} must be 'true' or 'false'; got {raw!r}")
-    return raw == "true"
-
-
 @dataclass(frozen=True)
 class TeleopStatus:
     """dart/teleop/status: who supervises, what their input does now, the latest episode key."""
@@ -198,6 +195,7 @@ class TeleopStatus:
     key: str = ""  # the latest episode key
     result: str = ""  # what that key did, or why it failed
     labels: int = 0  # labels published so far
+    listeners: int = 0  # subscribers the label publisher is matched with (recorder, injector)
 
     def to_msg(self):
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -210,14 +208,16 @@ class TeleopStatus:
     @classmethod
     def from_msg(cls, msg) -> "TeleopStatus":
         v = _values(msg)
-        try:
-            labels = int(v.get("labels", "0"))
-        except ValueError:
-            raise ValueError(f"dart/teleop/status value 'labels' must be an integer; "
-                             f"got {v['labels']!r}") from None  # fmt: skip
+        counts = {}
+        for key in ("labels", "listeners"):
+            try:
+                counts[key] = int(v.get(key, "0"))
+            except ValueError:
+                raise ValueError(f"dart/teleop/status value {key!r} must be an integer; "
+                                 f"got {v[key]!r}") from None  # fmt: skip
         return cls(v.get("source", msg.hardware_id), v.get("input", msg.message),
                    _flag(v, "paused", "dart/teleop/status"), v.get("key", ""),
-                   v.get("result", ""), labels)  # fmt: skip
+                   v.get("result", ""), **counts)  # fmt: skip
 
 
 @dataclass(frozen=True)

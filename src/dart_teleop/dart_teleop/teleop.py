@@ -157,14 +157,15 @@ class Teleop(Node):
     def _report(self, key: str, result: str) -> None:
         self.get_logger().info(f"{key}: {result}")
         self.status = TeleopStatus(self.source_name, self.status.input, self.paused, key, result,
-                                   self.labels)  # fmt: skip
+                                   self.labels, self.pub.get_subscription_count())  # fmt: skip
         self.status_pub.publish(self.status.to_msg())
 
     def publish_status(self) -> None:
         status = TeleopStatus(self.source_name, getattr(self.source, "input", "running"),
                               self.paused, self.status.key, self.status.result,
-                              self.labels)  # fmt: skip
-        if (status.input, status.paused) != (self.status.input, self.status.paused):
+                              self.labels, self.pub.get_subscription_count())  # fmt: skip
+        changed = (status.input, status.paused, status.listeners)
+        if changed != (self.status.input, self.status.paused, self.status.listeners):
             self.status_pub.publish(status.to_msg())
         self.status = status
 

@@ -16,6 +16,7 @@ Sigma_hat unless `relative` is false).
 """
 
 import threading
+import time
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -26,6 +27,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from dart_interface import names, qos
+from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import sigma_to_msg
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
@@ -44,6 +46,9 @@ PARAMS = (
     ParamSpec("epochs", 30, "most training epochs", low=1, high=100_000),
     ParamSpec("seed", 0, "training seed", low=0, high=2**31 - 1),
     ParamSpec("train_after", Parameter.Type.INTEGER_ARRAY, "ended-episode counts to train at"),
+    ParamSpec("close_wait", 10.0, "train_after: s to wait for the recorder to close the bags "
+              "open when the episode ended (it closes them within its close_grace)",
+              low=0.0, high=600.0),
     ParamSpec("label_offset", 0, "pair frame i's image with frame i+k's label (a human "
               "supervisor's reaction delay, in frames; the authors used 5)", low=0, high=1000),
 )  # fmt: skip
@@ -67,6 +72,8 @@ class Trainer(Node):
             DiagnosticStatus, names.TRAINER_STATUS, qos.LATCHED_QOS
         )
         self._status("idle", "no round yet")
+        self.pending = None  # train_after: (open bags to wait for, deadline)
+        self.create_timer(0.1, self.pending_callback)
         self.create_service(Trigger, names.TRAIN, self.train_callback)
         self.create_subscription(
             DiagnosticStatus, names.EPISODE, self.episode_callback, qos.LATCHED_QOS
@@ -97,8 +104,35 @@ class Trainer(Node):
             return
         self.ended.add(status.episode)
         if len(self.ended) in set(self._value("train_after")):
-            _, message = self.start_round()
-            self.get_logger().info(f"{len(self.ended)} episodes ended: {message}")
+            # The sim says the episode ended before the recorder has closed its bag: a round
+            # now would train without it. Wait for the bags open now to close.
+            self.pending = (self._open_bags(), time.monotonic() + self._value("close_wait"))
+            self.pending_callback()
+
+    def _open_bags(self) -> set[tuple[str, int]]:
+        """(session, episode) of every episode the sessions' manifests show still recording."""
+        found = set()
+        for session in self._value("sessions"):
+            try:
+                records = read_manifest(session).episodes
+            except ManifestError:
+                continue
+            found |= {(session, r.episode) for r in records if r.status == "recording"}
+        return found
+
+    def pending_callback(self) -> None:
+        if self.pending is None:
+            return
+        waiting, deadline = self.pending
+        still = waiting & self._open_bags()
+        if still and time.monotonic() < deadline:
+            return
+        self.pending = None
+        if still:
+            self.get_logger().warning(f"training with {sorted(still)} still open after "
+                                      "close_wait s: they are left out")  # fmt: skip
+        _, message = self.start_round()
+        self.get_logger().info(f"{len(self.ended)} episodes ended: {message}")
 
     def start_round(self) -> tuple[bool, str]:
         if self.thread is not None and self.thread.is_alive():
