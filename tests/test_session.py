@@ -138,8 +138,12 @@ def test_episode_keys_and_a_dart_round_inside_a_session(tmp_path):
         probe.press("quit")
         assert process.wait(60) == 0, "".join(lines)
     finally:
-        if process.poll() is None:
-            process.kill()
+        if process.poll() is None:  # SIGTERM: the session stops its nodes (SIGKILL would not)
+            process.terminate()
+            try:
+                process.wait(60)
+            except subprocess.TimeoutExpired:
+                process.kill()
         context.try_shutdown()
     time.sleep(0.1)
     output = "".join(lines)
