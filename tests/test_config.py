@@ -159,3 +159,21 @@ def test_screen_and_experiment_refuse_a_bad_config_before_running(tmp_path):
 def test_profile_dataclass_checks_types_directly():
     with pytest.raises(ConfigError, match="evaluations must be an integer"):
         Profile(3, 2, True, (0,), 1)
+
+
+def test_the_supervisor_is_a_profile_field_the_experiment_hands_to_its_teleop(tmp_path):
+    from dart_bringup.experiment import Experiment
+
+    fields = {"supervisor": "simulated", "supervisor_params": {"reaction_delay": 0.4}}
+    human = load_profile("debug").override(fields)
+    assert Experiment(human, tmp_path).supervisor(7) == {
+        "source": "simulated",
+        # the driver resets episodes: the simulated human must not press next itself
+        "source_params": {"human_seed": 7, "reaction_delay": 0.4, "next_delay": -1.0},
+    }
+    assert Experiment(load_profile("debug"), tmp_path).supervisor(7) == {"source": "algorithmic"}
+    with pytest.raises(ConfigError, match=r"supervisor must be one of \['algorithmic', "
+                                          r"'simulated'\].*got 'keyboard'"):  # fmt: skip
+        load_profile("debug").override({"supervisor": "keyboard"})
+    with pytest.raises(ConfigError, match="supervisor_params apply to the simulated"):
+        load_profile("debug").override({"supervisor_params": {"reaction_delay": 0.4}})

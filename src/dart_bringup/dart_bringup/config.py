@@ -92,6 +92,9 @@ def _build(kind: str, cls, data, source: str):
         raise ConfigError(f"{source}: {err}") from None
 
 
+SUPERVISORS = ("algorithmic", "simulated")  # teleop sources that need no person
+
+
 @dataclass(frozen=True)
 class Profile:
     """How big a protocol run is."""
@@ -103,6 +106,10 @@ class Profile:
     epochs: int  # most training epochs of each fit
     horizon: int = 120  # steps (12 s): the expert takes 43 on average, p95 57 (hsr_sim_report)
     methods: tuple = ("bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b")  # METHODS ids
+    # Who demonstrates: the sim's expert, or the simulated human (hsr_sim.human; the paper's
+    # supervisors were people) with `supervisor_params` (reaction_delay, update_rate, ...).
+    supervisor: str = "algorithmic"
+    supervisor_params: dict = field(default_factory=dict)
 
     def __post_init__(self):
         # 2 at least: the first fit holds one out to estimate Sigma_hat on.
@@ -120,6 +127,18 @@ class Profile:
             object.__setattr__(self, name, tuple(value))
         for seed in self.seeds:
             _int("seeds entry", seed, 0, MAX_SEED)
+        if self.supervisor not in SUPERVISORS:
+            raise ConfigError(f"supervisor must be one of {list(SUPERVISORS)} (the experiment "
+                              f"runs in lockstep, without a person); got "
+                              f"{self.supervisor!r}")  # fmt: skip
+        if not isinstance(self.supervisor_params, dict) or not all(
+            isinstance(k, str) for k in self.supervisor_params
+        ):
+            raise ConfigError(f"supervisor_params must be a mapping of parameter names to "
+                              f"values; got {self.supervisor_params!r}")  # fmt: skip
+        if self.supervisor == "algorithmic" and self.supervisor_params:
+            raise ConfigError(f"supervisor_params apply to the simulated supervisor; got "
+                              f"{self.supervisor_params!r} for algorithmic")  # fmt: skip
         for method in self.methods:
             if not isinstance(method, str):
                 raise ConfigError(f"methods entries are method ids; got {method!r}")

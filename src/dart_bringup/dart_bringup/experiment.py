@@ -59,6 +59,15 @@ class Experiment:
     def session(self, name: str) -> SessionSpec:
         return SessionSpec(self.out / "data", name)
 
+    def supervisor(self, seed: int) -> dict:
+        """The collection graphs' teleop source and its parameters: the simulated human never
+        presses next itself here (the driver resets), and its imprecision is seeded."""
+        p = self.profile
+        if p.supervisor != "simulated":
+            return {"source": p.supervisor}
+        params = {"human_seed": seed, **p.supervisor_params, "next_delay": -1.0}
+        return {"source": p.supervisor, "source_params": params}
+
     def run_phase(self, session: SessionSpec, specs, episodes: int, after_episode=None):
         """Run `episodes` episodes through the graph `specs`: (the manifest, wall seconds).
 
@@ -128,6 +137,7 @@ class Experiment:
             seed=seeds_of(seed, "initial"),
             horizon=p.horizon,
             injector={"mode": "none", "sigma": ZERO_SIGMA},
+            **self.supervisor(seeds_of(seed, "initial")),
         )
         m0, wall0 = self.run_phase(initial, specs, p.demos_initial)
         round1 = self.fit([initial], self.out / "ckpt" / f"round1_s{seed}", 0.2, seed)
@@ -165,7 +175,7 @@ class Experiment:
         injector = {"mode": method.mode, "sigma": sigma, "beta": method.beta}
         specs = collection_graph(
             session, seed=seeds_of(seed, "more"), horizon=self.profile.horizon,
-            injector=injector, extra=extra,
+            injector=injector, extra=extra, **self.supervisor(seeds_of(seed, "more")),
         )  # fmt: skip
         m1, wall1 = self.run_phase(session, specs, self.profile.demos_more, after)
         final = self.fit(
@@ -180,6 +190,7 @@ class Experiment:
             "method": method.label,
             "method_id": method.id,
             "seed": seed,
+            "supervisor": self.profile.supervisor,
             "demos": len(m1.episodes),
             **self.evaluate(method, final.checkpoint, seed),
             "supervisor_success": sum(e.success for e in m1.episodes),

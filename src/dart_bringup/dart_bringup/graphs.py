@@ -61,8 +61,8 @@ def _sim(seed: int, horizon: int) -> NodeSpec:
     return NodeSpec("hsr_sim", "sim", params)
 
 
-def _teleop(source: str = "algorithmic") -> NodeSpec:
-    return NodeSpec("dart_teleop", "teleop", {"source": source})
+def _teleop(source: str = "algorithmic", params: dict | None = None) -> NodeSpec:
+    return NodeSpec("dart_teleop", "teleop", {"source": source, **(params or {})})
 
 
 def collection_graph(
@@ -72,16 +72,17 @@ def collection_graph(
     horizon: int,
     injector: dict,
     source: str = "algorithmic",
+    source_params: dict | None = None,
     extra=(),
 ) -> list[NodeSpec]:
     """Demonstrations: episode k starts from sim seed `seed + k`; `injector` holds the
-    injector's parameters (mode, sigma, beta, ...; its seed is `seed`); `extra` nodes
-    (dagger_nodes) start last."""
+    injector's parameters (mode, sigma, beta, ...; its seed is `seed`); the teleop runs
+    `source` with `source_params`; `extra` nodes (dagger_nodes) start last."""
     return [
         session.recorder(),
         _sim(seed, horizon),
         NodeSpec("dart_teleop", "injector", {"seed": seed, **injector}),
-        _teleop(source),
+        _teleop(source, source_params),
         *extra,
     ]
 

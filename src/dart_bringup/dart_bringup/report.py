@@ -114,6 +114,12 @@ def _plots(out: Path, rows: list, results: list) -> list[str]:
     return files
 
 
+def _supervisor(profile) -> str:
+    params = getattr(profile, "supervisor_params", {})
+    text = getattr(profile, "supervisor", "algorithmic")
+    return text + (f" ({', '.join(f'{k} {v}' for k, v in params.items())})" if params else "")
+
+
 def write_report(
     out: Path, profile_name: str, profile, results: list, *, wall_s: float | None
 ) -> Path:
@@ -126,7 +132,8 @@ def write_report(
         f"each method's noise; the policy trained on all of them is evaluated on "
         f"{profile.evaluations} start seeds disjoint from every training seed, for "
         f"{len(profile.seeds)} seed(s) ({', '.join(map(str, profile.seeds))}); "
-        f"{profile.epochs} epochs at most"
+        f"{profile.epochs} epochs at most; supervisor: "
+        f"{_supervisor(profile)}"
         + (f"; total wall time {wall_s / 60:.1f} min on this machine." if wall_s else "."),
         "",
         "| method | demos | success | 95% interval | supervisor success in collection "

@@ -182,6 +182,9 @@ def main(argv=None) -> int:
     try:  # refuse a bad setting before any episode is run
         profile = load_profile(args.profile, args.config).override(overrides, source="flags")
         methods = screen_methods(args.methods)
+        if profile.supervisor != "algorithmic":
+            raise ConfigError(f"supervisor {profile.supervisor!r}: the screen runs the "
+                              "algorithmic expert only; run the graph experiment")  # fmt: skip
     except ConfigError as err:
         parser_.error(str(err))
     start = time.monotonic()
