@@ -25,6 +25,7 @@ from dart_bringup.launch import ChildDied, free_domain
 from dart_interface.actions import MAX_ANGULAR, MAX_LINEAR
 from dart_interface.manifest import ManifestError, read_manifest
 from dart_teleop.noise import NOISE_MODES
+from dart_teleop.session import check_data_dir
 
 MODES = [m for m in NOISE_MODES if m != "dagger"]  # dagger needs a policy: the experiment's
 
@@ -120,6 +121,7 @@ def main(argv=None) -> int:
     session = SessionSpec(args.data_dir.resolve(), args.session, args.storage, args.resume)
     log_dir = session.dir.with_name(f".{args.session}.logs")
     try:
+        check_data_dir(session.dir.parent)
         first_seed, before = resume_point(session.dir, args.resume, args.seed)
     except ValueError as err:
         print(f"collect: {err}", file=sys.stderr)

@@ -40,6 +40,7 @@ from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import sigma_from_msg
 from dart_interface.status import TeleopStatus
 from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
+from dart_teleop.session import check_data_dir
 
 ALIASES = {"dart": "dart3"}
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
@@ -143,6 +144,10 @@ def plan(args) -> dict:
         offset = 0 if args.source == "algorithmic" else round(float(delay) * args.rate)
     name = args.session or time.strftime(f"session_{args.source}_%Y%m%d_%H%M%S")
     spec = SessionSpec(args.data_dir.resolve(), name, args.storage)
+    try:
+        check_data_dir(spec.dir.parent)
+    except ValueError as err:
+        raise SessionError(f"--data-dir: {err}") from None
     if spec.dir.exists():
         raise SessionError(f"{spec.dir} exists already; choose another --session")
     token = ""

@@ -135,7 +135,13 @@ class Injector(Node):
             seed = self.get_parameter("seed").value
             self.rng = np.random.default_rng(None if seed < 0 else seed)
         self._set_robot_input(self.model.needs_robot)
-        self._status_pub.publish(injector_status(config).to_msg())
+        status = injector_status(config)
+        if config.mode in ("gaussian", "isotropic") and not status.noise_on:
+            self.get_logger().warning(
+                f"mode {config.mode} with an all-zero sigma: labels are executed without "
+                f"noise until a Sigma comes (parameter sigma or {names.SIGMA})"
+            )
+        self._status_pub.publish(status.to_msg())
 
     def _set_robot_input(self, wanted: bool) -> None:
         """Subscribe to the robot's command only while the mode needs it (dagger)."""

@@ -42,7 +42,7 @@ from dart_interface.status import EpisodeStatus, RecorderStatus
 from dart_teleop.bag import STORAGES, EpisodeBag
 from dart_teleop.cdr import bag_qos, header_stamp
 from dart_teleop.router import ROLES, EpisodeRouter, Topics
-from dart_teleop.session import Session, repair_session
+from dart_teleop.session import Session, check_data_dir, repair_session
 
 PARAMS = (
     ParamSpec("data_dir", "data", "where sessions go", read_only=True),
@@ -89,7 +89,7 @@ class Recorder(Node):
         self.min_free = p["min_free_mb"] * 2**20
         name = p["session"] or time.strftime("session_%Y%m%d_%H%M%S")
         root = Path(p["data_dir"]).expanduser().resolve() / name
-        root.parent.mkdir(parents=True, exist_ok=True)
+        check_data_dir(root.parent)
         free = shutil.disk_usage(root.parent).free
         if free < self.min_free:
             raise ValueError(
@@ -136,6 +136,8 @@ class Recorder(Node):
             raise ValueError(
                 f"session: {err}; pass -p resume:=true to continue it, or choose another session"
             ) from err
+        except OSError as err:
+            raise ValueError(f"data_dir: cannot create the session {root}: {err}") from err
 
     def _resume(self, root: Path) -> Session:
         """The existing session at `root`, repaired, ready to take more episodes."""

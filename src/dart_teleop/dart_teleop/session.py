@@ -11,6 +11,7 @@ The manifest is dart_interface.manifest's (`Manifest`, `EpisodeRecord`): an epis
 an episode moved aside.
 """
 
+import os
 import re
 import shutil
 from pathlib import Path
@@ -33,7 +34,21 @@ from dart_teleop.router import stamp_report
 STATUS_TYPE = "diagnostic_msgs/msg/DiagnosticStatus"
 EPISODE_DIR = re.compile(r"episode_(\d+)")
 
-__all__ = ["Session", "repair_session", "stamp_report"]
+__all__ = ["Session", "check_data_dir", "repair_session", "stamp_report"]
+
+
+def check_data_dir(data_dir: Path) -> None:
+    """ValueError (exit 2, naming data_dir) unless `data_dir` is, or can be made, a writable
+    directory: a file in its place or a read-only filesystem would fail at the first bag."""
+    if data_dir.exists() and not data_dir.is_dir():
+        raise ValueError(f"data_dir: {data_dir} is a file; expected a directory for sessions")
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"data_dir: cannot create {data_dir}: {err.strerror}") from err
+    if not os.access(data_dir, os.W_OK | os.X_OK):
+        raise ValueError(f"data_dir: {data_dir} is not writable (read-only filesystem or "
+                         "permissions); expected a directory this user can write")  # fmt: skip
 
 
 class Session:
