@@ -78,3 +78,20 @@ def test_a_noise_mode_without_a_sigma_says_it_runs_without_noise(tmp_path, domai
         assert injector.wait_for_log("with an all-zero sigma: labels are executed without "
                                      "noise until a Sigma comes", 30), injector.log()  # fmt: skip
     assert injector.returncode == 0
+
+
+def test_a_negative_snapshot_seed_is_refused_naming_it(tmp_path):
+    code, output = run(["ros2", "run", "hsr_sim", "snapshot", "--seed", "-1", "--out",
+                        str(tmp_path / "s.png")], tmp_path)  # fmt: skip
+    assert code == 2 and "--seed must be an integer in [0, 2147483647]; got -1" in output, output
+    assert "Traceback" not in output and not (tmp_path / "s.png").exists()
+
+
+def test_the_env_refuses_a_seed_out_of_range_naming_it():
+    from hsr_sim.env import HsrClutterEnv
+
+    with HsrClutterEnv(image_width=16, image_height=16) as env:
+        for seed in (-1, 2**31, 1.5, True):
+            with pytest.raises(ValueError, match=r"seed must be an integer in \[0, 2147483647\]"):
+                env.reset(seed)
+        assert env.reset(3).step == 0

@@ -161,7 +161,19 @@ def test_damaged_metadata_and_weights_are_refused(saved):
         load_checkpoint(saved)
 
 
-def test_unreadable_weights_are_refused(saved):
+class NotWeights:
+    """A pickled object: what a file that is not a checkpoint may hold."""
+
+
+def test_unreadable_weights_are_refused_without_unsafe_advice(saved):
     (saved / MODEL_FILE).write_bytes(b"not a torch file")
-    with pytest.raises(CheckpointError, match=f"{MODEL_FILE}: cannot be read"):
+    with pytest.raises(CheckpointError, match=f"{MODEL_FILE}: not a checkpoint's weights"):
         load_checkpoint(saved)
+    torch.save({"x": NotWeights()}, saved / MODEL_FILE)
+    with pytest.raises(CheckpointError) as refused:
+        load_checkpoint(saved)
+    text = str(refused.value)
+    assert "holds a pickled Python object (test_checkpoint.NotWeights" in text, text
+    # torch's own text advises loading with weights_only=False or allowing the file's globals:
+    # both run code from the file, so neither reaches the user
+    assert "weights_only=False" not in text and "safe_globals" not in text

@@ -17,6 +17,7 @@ never sees half of one; an existing checkpoint is replaced only with overwrite=T
 import importlib.metadata
 import json
 import os
+import re
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -212,7 +213,10 @@ def load_checkpoint(path, *, expect_image_size=None, device: str = "cpu") -> Che
     try:
         state = torch.load(model_path, map_location=device, weights_only=True)
     except Exception as err:  # torch raises many kinds for a damaged file
-        raise CheckpointError(f"{model_path}: cannot be read: {err}") from err
+        raise CheckpointError(
+            f"{model_path}: not a checkpoint's weights (expected a state dict written by "
+            f"dart_trainer, loadable with weights_only=True); torch says: {_torch_reason(err)}"
+        ) from err
     model = PolicyNet(config)
     _check_state(state, model, model_path)
     model.load_state_dict(state)
@@ -226,3 +230,14 @@ def load_checkpoint(path, *, expect_image_size=None, device: str = "cpu") -> Che
         versions=meta["versions"],
         meta=meta,
     )
+
+
+def _torch_reason(err: Exception) -> str:
+    """torch's reason in one line, without its advice (load with weights_only=False, or allow
+    the file's globals): both run code from the file, and a checkpoint never needs them."""
+    text = " ".join(str(err).split())
+    if found := re.search(r"Unsupported global: GLOBAL ([\w.]+)", text):
+        return f"it holds a pickled Python object ({found.group(1)}), which a checkpoint never does"
+    if "weights_only" in text.lower() or "weights only" in text.lower():
+        return "it is not a plain state dict of tensors"
+    return text[:200] or type(err).__name__

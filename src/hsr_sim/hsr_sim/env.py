@@ -10,6 +10,7 @@ from hsr_sim.render import HeadCamera
 from hsr_sim.task import ClutterTask
 
 ACTION_LIMITS = limits()  # |vx|, |vy| (m/s), |wz| (rad/s): the contract's actuator limits
+MAX_SEED = 2**31 - 1  # the sim node's seed range
 MAX_LAYOUT_DRAWS = 20  # layouts drawn per reset before giving up on a hidden goal
 
 
@@ -75,7 +76,15 @@ class HsrClutterEnv:
         self._info: dict = {}
 
     def reset(self, seed: int) -> Observation:
-        """Start an episode from the layout of `seed` (the goal starts unidentifiable)."""
+        """Start an episode from the layout of `seed` (the goal starts unidentifiable).
+
+        ValueError for a seed that is not an integer in [0, MAX_SEED]."""
+        if (
+            isinstance(seed, bool)
+            or not isinstance(seed, int | np.integer)
+            or not (0 <= seed <= MAX_SEED)
+        ):
+            raise ValueError(f"seed must be an integer in [0, {MAX_SEED}]; got {seed!r}")
         self.task.seed(seed)
         for _ in range(MAX_LAYOUT_DRAWS):
             self.task.initialize_episode(self.physics)

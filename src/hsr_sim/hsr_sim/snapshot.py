@@ -11,17 +11,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hsr_sim.env import HsrClutterEnv
+from hsr_sim.env import MAX_SEED, HsrClutterEnv
 from hsr_sim.expert import Expert, rollout
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="PNG of a seed's start and end head-camera images")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help=f"layout seed in [0, {2**31 - 1}]")
     parser.add_argument("--out", type=Path, required=True, help="PNG file to write")
     parser.add_argument("--width", type=int, default=128, help="image width in pixels")
     parser.add_argument("--height", type=int, default=128, help="image height in pixels")
     args = parser.parse_args(argv)
+    if not 0 <= args.seed <= MAX_SEED:
+        parser.error(f"--seed must be an integer in [0, {MAX_SEED}]; got {args.seed}")
     if args.width < 1 or args.height < 1:
         parser.error("--width and --height must be positive")
     if args.out.suffix.lower() != ".png":
