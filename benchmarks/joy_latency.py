@@ -29,7 +29,7 @@ import rclpy
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Joy
 
-from dart_bringup.launch import NodeProcess, Process, free_domain, ros_args
+from dart_bringup.launch import NodeProcess, Process, free_domain
 from dart_bringup.probe import GraphProbe
 from dart_interface import names, qos
 from dart_interface.messages import twist_to_action
@@ -169,16 +169,16 @@ def main(argv=None) -> int:
     times = {"baseline": [], "deadman": [], "stale": [], "device": []}
     with free_domain() as domain, tempfile.TemporaryDirectory(prefix="joy_latency-") as tmp:
         logs, fifo = Path(tmp), Path(tmp) / "js0"
-        teleop_args = ["--ros-args", "--params-file", str(layout_path("xbox")),
-                       *ros_args({"source": "joy", "joy_timeout": JOY_TIMEOUT})[1:]]  # fmt: skip
         nodes = [
             NodeProcess("hsr_sim", "sim", {"lockstep": False, "image_width": 32,
                                            "image_height": 32, "control_rate_hz": 10.0,
                                            "horizon": 100000}, domain=domain, log_dir=logs),
             NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain,
                         log_dir=logs),
-            Process(["ros2", "run", "dart_teleop", "teleop", *teleop_args], name="teleop",
-                    domain=domain, log_dir=logs),
+            # The layout's file, and joy_timeout by name over it (node_command: -p wins).
+            NodeProcess("dart_teleop", "teleop", {"source": "joy", "joy_timeout": JOY_TIMEOUT},
+                        domain=domain, log_dir=logs,
+                        args=("--params-file", str(layout_path("xbox")))),
             Process([sys.executable, str(HERE / "relay_node.py"), "--ros-args", "-r",
                      "in:=bench/relay/in", "-r", "out:=bench/relay/out"], name="relay",
                     domain=domain, log_dir=logs),

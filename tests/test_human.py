@@ -198,3 +198,13 @@ def test_an_empty_string_parameter_reaches_the_node_as_one():
 
     # rcl refuses `-p token:=`; the console's token is empty on loopback
     assert ros_args({"token": "", "host": "127.0.0.1"})[1:3] == ["-p", 'token:=""']
+
+
+def test_a_parameter_given_by_name_overrides_the_params_file():
+    from dart_bringup.launch import node_command
+
+    command = node_command("dart_teleop", "teleop", {"joy_timeout": 0.3},
+                           args=("--params-file", "joy_xbox.yaml"))  # fmt: skip
+    # rcl lets the later argument win: the file first, then -p
+    assert command[4:] == ["--ros-args", "--params-file", "joy_xbox.yaml", "-p",
+                           "joy_timeout:=0.3"]  # fmt: skip

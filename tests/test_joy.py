@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Joy
 
-from dart_bringup.launch import NodeProcess, Process, free_domain, ros_args
+from dart_bringup.launch import NodeProcess, free_domain
 from dart_bringup.probe import GraphProbe
 from dart_interface import names, qos
 from dart_interface.messages import twist_to_action
@@ -315,17 +315,16 @@ class Nodes:
 def joy_graph(tmp_path_factory):
     logs = tmp_path_factory.mktemp("joy_logs")
     with free_domain() as domain:
-        # A -p after the file overrides the file's value (rcl: the later argument wins).
-        teleop_args = ["--ros-args", "--params-file", str(layout_path("xbox")),
-                       *ros_args({"source": "joy", "joy_timeout": JOY_TIMEOUT})[1:]]  # fmt: skip
         nodes = [
             NodeProcess("hsr_sim", "sim", {"lockstep": False, "image_width": 32,
                                            "image_height": 32, "control_rate_hz": 10.0,
                                            "horizon": 100000}, domain=domain, log_dir=logs),
             NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain,
                         log_dir=logs),
-            Process(["ros2", "run", "dart_teleop", "teleop", *teleop_args], name="teleop",
-                    domain=domain, log_dir=logs),
+            # The layout's file, and joy_timeout by name over it (node_command: -p wins).
+            NodeProcess("dart_teleop", "teleop", {"source": "joy", "joy_timeout": JOY_TIMEOUT},
+                        domain=domain, log_dir=logs,
+                        args=("--params-file", str(layout_path("xbox")))),
         ]  # fmt: skip
         graph = Nodes(nodes)
         context = rclpy.Context()

@@ -169,12 +169,21 @@ class Process:
         return self.process.wait()
 
 
+def node_command(package, executable, params=None, remaps=None, args=()) -> list[str]:
+    """`ros2 run PACKAGE EXECUTABLE --ros-args ARGS -p name:=value ... -r from:=to ...`.
+
+    `args` (a `--params-file`) go first: rcl lets the later argument win, so the parameters
+    given one by one override the file's, as a user who passes both means."""
+    return ["ros2", "run", package, executable, "--ros-args", *args,
+            *ros_args(params, remaps)[1:]]  # fmt: skip
+
+
 class NodeProcess(Process):
-    """`ros2 run PACKAGE EXECUTABLE --ros-args -p name:=value ... -r from:=to ...`."""
+    """A node started with `node_command`, named by its executable."""
 
     def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None,
                  args=(), terminal: bool = False):  # fmt: skip
-        command = ["ros2", "run", package, executable, *ros_args(params, remaps), *args]
+        command = node_command(package, executable, params, remaps, args)
         super().__init__(command, name=executable, domain=domain, log_dir=log_dir,
                          terminal=terminal)  # fmt: skip
 
