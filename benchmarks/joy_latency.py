@@ -29,7 +29,7 @@ import rclpy
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Joy
 
-from dart_bringup.launch import NodeProcess, Process, free_domain
+from dart_bringup.launch import Graph, NodeProcess, NodeSpec, Process, free_domain
 from dart_bringup.probe import GraphProbe
 from dart_interface import names, qos
 from dart_interface.messages import twist_to_action
@@ -111,16 +111,6 @@ class StopProbe(GraphProbe):
         return self.pong[0] - start if self.pong and self.pong[1] == index else float("nan")
 
 
-class Nodes:
-    def __init__(self, nodes):
-        self.nodes = nodes
-
-    def check(self):
-        for node in self.nodes:
-            if not node.alive():
-                raise RuntimeError(f"{node.name} exited {node.returncode}:\n{node.log()[-2000:]}")
-
-
 def js_report(deadman: bool) -> bytes:
     return JS_EVENT.pack(0, -32767, JS_EVENT_AXIS, LY) + JS_EVENT.pack(
         0, int(deadman), JS_EVENT_BUTTON, LB
@@ -169,23 +159,22 @@ def main(argv=None) -> int:
     times = {"baseline": [], "deadman": [], "stale": [], "device": []}
     with free_domain() as domain, tempfile.TemporaryDirectory(prefix="joy_latency-") as tmp:
         logs, fifo = Path(tmp), Path(tmp) / "js0"
-        nodes = [
-            NodeProcess("hsr_sim", "sim", {"lockstep": False, "image_width": 32,
-                                           "image_height": 32, "control_rate_hz": 10.0,
-                                           "horizon": 100000}, domain=domain, log_dir=logs),
-            NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain,
-                        log_dir=logs),
+        sim = {"lockstep": False, "image_width": 32, "image_height": 32,
+               "control_rate_hz": 10.0, "horizon": 100000}  # fmt: skip
+        graph = Graph([
+            NodeSpec("hsr_sim", "sim", sim),
+            NodeSpec("dart_teleop", "injector", {"mode": "none"}),
             # The layout's file, and joy_timeout by name over it (node_command: -p wins).
-            NodeProcess("dart_teleop", "teleop", {"source": "joy", "joy_timeout": JOY_TIMEOUT},
-                        domain=domain, log_dir=logs,
-                        args=("--params-file", str(layout_path("xbox")))),
-            Process([sys.executable, str(HERE / "relay_node.py"), "--ros-args", "-r",
-                     "in:=bench/relay/in", "-r", "out:=bench/relay/out"], name="relay",
-                    domain=domain, log_dir=logs),
-        ]  # fmt: skip
+            NodeSpec("dart_teleop", "teleop", {"source": "joy", "joy_timeout": JOY_TIMEOUT},
+                     args=("--params-file", str(layout_path("xbox")))),
+        ], domain=domain, log_dir=logs)  # fmt: skip
+        graph.nodes["relay"] = Process([sys.executable, str(HERE / "relay_node.py"),
+                                        "--ros-args", "-r", "in:=bench/relay/in", "-r",
+                                        "out:=bench/relay/out"], name="relay", domain=domain,
+                                       log_dir=logs)  # fmt: skip
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=domain)
-        probe = StopProbe(context, Nodes(nodes))
+        probe = StopProbe(context, graph)
         try:
             probe.wait(lambda: probe.joy_pub.get_subscription_count() >= 1
                        and probe.relay_pub.get_subscription_count() >= 1
@@ -200,15 +189,14 @@ def main(argv=None) -> int:
             probe.publish_joy(RELEASED_JOY)
             joy = NodeProcess("dart_teleop", "joy", {"device": str(fifo)}, domain=domain,
                               log_dir=logs)  # fmt: skip
-            nodes.append(joy)
+            graph.nodes["joy"] = joy
             for _ in range(args.trials):
                 times["device"].append(device_trial(probe, fifo))
                 probe.spin_for(0.1)
         finally:
             probe.destroy()
             context.try_shutdown()
-            for node in reversed(nodes):
-                node.stop()
+            graph.stop()
     print(f"stop latency, release -> first zero on {names.EXECUTED_CMD} "
           f"(joy_timeout {JOY_TIMEOUT} s; load average {os.getloadavg()[0]:.2f} on "
           f"{os.cpu_count()} cores)")  # fmt: skip

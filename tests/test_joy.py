@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Joy
 
-from dart_bringup.launch import NodeProcess, free_domain
+from dart_bringup.launch import Graph, NodeProcess, NodeSpec, free_domain
 from dart_bringup.probe import GraphProbe
 from dart_interface import names, qos
 from dart_interface.messages import twist_to_action
@@ -299,34 +299,19 @@ class JoyProbe(GraphProbe):
                    "a zero command after the release")  # fmt: skip
 
 
-class Nodes:
-    """The module's nodes, so that GraphProbe.wait notices one dying."""
-
-    def __init__(self, nodes):
-        self.nodes = nodes
-
-    def check(self):
-        for node in self.nodes:
-            if not node.alive():
-                raise RuntimeError(f"{node.name} exited {node.returncode}:\n{node.log()[-3000:]}")
-
-
 @pytest.fixture(scope="module")
 def joy_graph(tmp_path_factory):
     logs = tmp_path_factory.mktemp("joy_logs")
     with free_domain() as domain:
-        nodes = [
-            NodeProcess("hsr_sim", "sim", {"lockstep": False, "image_width": 32,
-                                           "image_height": 32, "control_rate_hz": 10.0,
-                                           "horizon": 100000}, domain=domain, log_dir=logs),
-            NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain,
-                        log_dir=logs),
+        sim = {"lockstep": False, "image_width": 32, "image_height": 32,
+               "control_rate_hz": 10.0, "horizon": 100000}  # fmt: skip
+        graph = Graph([
+            NodeSpec("hsr_sim", "sim", sim),
+            NodeSpec("dart_teleop", "injector", {"mode": "none"}),
             # The layout's file, and joy_timeout by name over it (node_command: -p wins).
-            NodeProcess("dart_teleop", "teleop", {"source": "joy", "joy_timeout": JOY_TIMEOUT},
-                        domain=domain, log_dir=logs,
-                        args=("--params-file", str(layout_path("xbox")))),
-        ]  # fmt: skip
-        graph = Nodes(nodes)
+            NodeSpec("dart_teleop", "teleop", {"source": "joy", "joy_timeout": JOY_TIMEOUT},
+                     args=("--params-file", str(layout_path("xbox")))),
+        ], domain=domain, log_dir=logs)  # fmt: skip
         context = rclpy.Context()
         rclpy.init(context=context, domain_id=domain)
         probe = JoyProbe(context, graph)
@@ -334,12 +319,14 @@ def joy_graph(tmp_path_factory):
             probe.wait(lambda: probe.joy_pub.get_subscription_count() >= 1
                        and probe.labels and probe.executed and probe.episode is not None
                        and probe.status is not None, 60, "the graph to come up")  # fmt: skip
-            yield probe, domain, logs, nodes
+            yield probe, domain, logs, graph
         finally:
             probe.destroy()
             context.try_shutdown()
-            codes = {node.name: node.stop() for node in reversed(nodes)}
-        assert codes == {"teleop": 0, "injector": 0, "sim": 0}, [n.log()[-2000:] for n in nodes]
+            codes = graph.stop()
+        assert codes == {"teleop": 0, "injector": 0, "sim": 0}, [
+            n.log()[-2000:] for n in graph.nodes.values()
+        ]
 
 
 @pytest.fixture
@@ -408,11 +395,11 @@ def test_a_malformed_joy_stops_the_robot_and_the_teleop_goes_on(probe):
     probe.wait(lambda: "axis_angular.yaw = 3 needs at least 4" in probe.status.input, 5,
                "the status to name the field")  # fmt: skip
     probe.moving([0.1, 0.0, 0.0], moving, "moving after the bad Joys")
-    teleop = next(node for node in probe.graph.nodes if node.name == "teleop")
+    teleop = probe.graph.nodes["teleop"]
     assert teleop.wait_for_log("joy: malformed Joy: axes[1] must be finite; got nan"), teleop.log()[
         -2000:
     ]
-    assert all(node.alive() for node in probe.graph.nodes)
+    assert all(node.alive() for node in probe.graph.nodes.values())
 
 
 @pytest.mark.graph
@@ -451,7 +438,7 @@ def test_joy_node_reads_a_fake_device_and_stops_on_device_loss(probe, joy_graph,
     expected = [0.1 * stick, 0.0, 0.0]
     node = NodeProcess("dart_teleop", "joy", {"device": str(path), "deadzone": 0.0},
                        domain=domain, log_dir=logs)  # fmt: skip
-    probe.graph.nodes.append(node)
+    probe.graph.nodes["joy"] = node  # its death fails the waits too
     fd = None
     try:
         assert node.wait_for_log(f"cannot open {path}"), node.log()  # missing at start: waits
@@ -490,6 +477,6 @@ def test_joy_node_reads_a_fake_device_and_stops_on_device_loss(probe, joy_graph,
     finally:
         if fd is not None:
             os.close(fd)
-        probe.graph.nodes.remove(node)
+        del probe.graph.nodes["joy"]
         code = node.stop()
     assert code == 0, node.log()
