@@ -165,9 +165,8 @@ def plan(args) -> dict:
             teleop_args = ("--params-file", str(layout_path(args.joy_config)))
         except (ValueError, FileNotFoundError) as err:
             raise SessionError(f"--joy-config: {err}") from None
-    noisy = method.alpha is not None
     trainer = None
-    if noisy:
+    if method.alpha is not None:  # a noisy method: DART rounds inside the session
         trainer = {"sessions": [str(spec.dir)], "out_dir": str(spec.dir.with_name(
                    f".{name}.rounds")), "alpha": float(method.alpha), "relative": True,
                    "train_after": [args.train_after], "epochs": args.epochs,
@@ -278,6 +277,18 @@ def summary(
     return lines
 
 
+def _died(name: str, process) -> ChildDied:
+    tail = "\n".join(process.log().splitlines()[-15:])
+    return ChildDied(f"{name} exited with code {process.returncode}:\n{tail}")
+
+
+def _check_others(graph) -> None:
+    """ChildDied for a node other than the teleop that exited (the teleop quits by design)."""
+    for name, process in graph.nodes.items():
+        if name != "teleop" and not process.alive():
+            raise _died(name, process)
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -305,9 +316,8 @@ def main(argv=None) -> int:
                 # The teleop hears the frames, and its labels reach the injector and the
                 # recorder (as the teleop's own publisher counts them), else the first frames
                 # of episode 0 go unlabelled or unexecuted.
-                node = driver.node
                 frames = names.OBJECTS if args.source == "algorithmic" else names.CAMERA_INFO
-                driver.wait(lambda: node.count_subscribers(frames) >= 2
+                driver.wait(lambda: driver.node.count_subscribers(frames) >= 2
                             and monitor.teleop is not None and monitor.teleop.listeners >= 2,
                             60, "the teleop to reach the injector and the recorder")  # fmt: skip
                 driver.spin_for(0.5)  # discovery seen here; matching follows within moments
@@ -317,17 +327,14 @@ def main(argv=None) -> int:
                 say("episode 0 started")
                 teleop = driver.graph.nodes["teleop"]
                 while teleop.alive():
-                    for name, node in driver.graph.nodes.items():
-                        if name != "teleop" and not node.alive():
-                            driver.graph.check()
+                    _check_others(graph)
                     driver.spin_for(0.1)
                     monitor.poll()
                     if args.episodes and len(monitor.reported) >= args.episodes:
                         say(f"{args.episodes} episodes ended")
                         break
                 if not teleop.alive() and teleop.returncode != 0:
-                    raise ChildDied(f"teleop exited with code {teleop.returncode}:\n"
-                                    + "\n".join(teleop.log().splitlines()[-15:]))  # fmt: skip
+                    raise _died("teleop", teleop)
                 # The ended episodes' bags close within close_grace (the open one, if any, at
                 # shutdown); the teleop may have quit already, so its exit is no failure here.
                 driver.graph = None

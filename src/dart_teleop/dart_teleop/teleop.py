@@ -154,16 +154,19 @@ class Teleop(Node):
 
         future.add_done_callback(done)
 
+    def _current_status(self, key: str, result: str) -> TeleopStatus:
+        return TeleopStatus(self.source_name, getattr(self.source, "input", "running"),
+                            self.paused, key, result, self.labels,
+                            self.pub.get_subscription_count())  # fmt: skip
+
     def _report(self, key: str, result: str) -> None:
         self.get_logger().info(f"{key}: {result}")
-        self.status = TeleopStatus(self.source_name, self.status.input, self.paused, key, result,
-                                   self.labels, self.pub.get_subscription_count())  # fmt: skip
+        self.status = self._current_status(key, result)
         self.status_pub.publish(self.status.to_msg())
 
     def publish_status(self) -> None:
-        status = TeleopStatus(self.source_name, getattr(self.source, "input", "running"),
-                              self.paused, self.status.key, self.status.result,
-                              self.labels, self.pub.get_subscription_count())  # fmt: skip
+        """On a change of the input, pause or matched listeners (checked every 0.2 s)."""
+        status = self._current_status(self.status.key, self.status.result)
         changed = (status.input, status.paused, status.listeners)
         if changed != (self.status.input, self.status.paused, self.status.listeners):
             self.status_pub.publish(status.to_msg())
