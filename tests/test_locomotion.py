@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from dart_locomotion.ars import ARSConfig, ARSTrainer
-from dart_locomotion.config import METHOD_NAMES, ProtocolConfig
+from dart_locomotion.config import METHOD_NAMES, ProtocolConfig, random_method, random_trace
 from dart_locomotion.envs import make_env
 from dart_locomotion.executors import make_executor
-from dart_locomotion.protocol import run_method
+from dart_locomotion.protocol import run_method, surrogate_loss, wishart_sigma
 from dart_locomotion.supervisor import SUPERVISOR_DIR, load_supervisor
 from dart_teleop.noise import NoiseConfig, make_noise_model
 from dart_trainer.dart_math import expected_deviation, relative_alpha, scale_sigma
@@ -89,6 +89,16 @@ def test_config_rejects_unknown_keys_and_bad_values():
         ProtocolConfig.from_dict({"fit": {"step": 3}})
     with pytest.raises(ValueError, match="methods"):
         ProtocolConfig(methods=("bc", "dart2"))
+    with pytest.raises(ValueError, match="random_<trace>"):
+        ProtocolConfig(methods=("bc", "random_0"))
+    assert ProtocolConfig(methods=("dart", "random_0.005", "random_5")).methods[1] == "random_0.005"
+    assert (random_trace("random_0.5"), random_trace("random_5e-05"), random_trace("dart")) == (
+        0.5,
+        5e-05,
+        None,
+    )
+    with pytest.raises(ValueError, match="trace must be a finite number > 0"):
+        random_method(-1.0)
     with pytest.raises(ValueError, match="eval_iterations"):
         ProtocolConfig(iterations=4)
     with pytest.raises(ValueError, match="unknown ARS config keys"):
@@ -113,7 +123,11 @@ def runs():
     torch.set_num_threads(1)
     env = make_env(QUICK.env, horizon=QUICK.horizon)
     supervisor, _ = load_supervisor(QUICK.env)
-    return {name: run_method(name, QUICK, env, supervisor) for name in METHOD_NAMES}
+    names = (*METHOD_NAMES, RANDOM)
+    return {name: run_method(name, QUICK, env, supervisor) for name in names}
+
+
+RANDOM = random_method(0.01)
 
 
 def test_every_method_records_its_iterations_and_evaluations(runs):
@@ -168,6 +182,31 @@ def test_dart_sigma_is_the_scaled_estimate_of_held_out_errors(runs):
     assert runs["isotropic"].iterations[1]["intended_trace"] == pytest.approx(3.0)
 
 
+def test_a_random_covariance_is_a_wishart_draw_of_the_asked_trace(runs):
+    sigma = wishart_sigma(0.5, 6, np.random.default_rng(0))
+    np.testing.assert_allclose(sigma, sigma.T)
+    assert np.trace(sigma) == pytest.approx(0.5) and np.linalg.eigvalsh(sigma).min() > 0
+    assert not np.allclose(sigma, np.diag(np.diag(sigma)))  # a shape, not an isotropic ball
+    run = runs[RANDOM]
+    (update,) = run.sigma_updates
+    assert np.trace(update["sigma"]) == pytest.approx(0.01)
+    assert [i["intended_trace"] for i in run.iterations] == [0.0, 0.01, 0.01]
+    # A small simulated error is hardly clipped: what is executed deviates by about tr(Sigma).
+    steps = sum(i["steps"] for i in run.iterations[1:])
+    realised = sum(i["realised_deviation"] * i["steps"] for i in run.iterations[1:]) / steps
+    assert 0.7 * 0.01 < realised < 1.3 * 0.01
+
+
+def test_evaluations_record_the_loss_on_both_distributions(runs):
+    for name, run in runs.items():
+        for e in run.evaluations:
+            assert e["robot_loss"] >= 0 and e["supervisor_loss"] >= 0, name
+        last = run.evaluations[-1]
+        assert last["supervisor_loss"] == pytest.approx(surrogate_loss(run.policy, run.demos))
+    # BC's learner errs more on its own states than on the supervisor's: covariate shift.
+    assert runs["bc"].evaluations[-1]["robot_loss"] > runs["bc"].evaluations[-1]["supervisor_loss"]
+
+
 def test_the_cli_writes_raw_results_a_summary_and_a_figure(tmp_path):
     from dart_locomotion.cli import main
 
@@ -183,16 +222,20 @@ def test_the_cli_writes_raw_results_a_summary_and_a_figure(tmp_path):
         "--methods",
         "bc",
         "dart",
+        "--random-traces",
+        "0.05",
         "--quick",
         "--out",
         str(out),
     ]
     assert main(args) == 0
     record = json.loads((out / "raw" / "hopper_seed1.json").read_text())
-    assert set(record["methods"]) == {"bc", "dart"}
+    assert set(record["methods"]) == {"bc", "dart", "random_0.05"}
     summary = json.loads((out / "summary.json").read_text())
     point = summary["hopper"]["methods"]["dart"]["reward"][-1]
     assert point["n"] == 2 and point["low"] <= point["mean"] <= point["high"]
+    assert "robot_loss" in summary["hopper"]["methods"]["random_0.05"]
+    assert "| random_0.05 |" in (out / "summary.md").read_text()
     assert (out / "locomotion.png").stat().st_size > 10_000
     assert main(args) == 0  # existing seeds are kept, the figure redrawn
 

@@ -6,6 +6,8 @@ writes DIR/raw/<env>_seed<s>.json (one per environment and seed; an existing one
 reused unless --overwrite), DIR/summary.json (mean and 95% interval over seeds) and
 DIR/locomotion.png. Evaluations default to the paper's iterations 5, 10, 15, 20 that are
 <= --iterations, plus the last; updates (DAgger-B, DART) to 2 and 8. --quick is the test size.
+--random-traces adds the appendix's random-covariance supervisors (random_<trace>) to
+--methods, e.g. `--methods dart --random-traces 0.005 0.5 5`.
 """
 
 import argparse
@@ -15,7 +17,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from dart_locomotion.config import METHOD_NAMES, ProtocolConfig
+from dart_locomotion.config import METHOD_NAMES, ProtocolConfig, random_method
 from dart_locomotion.envs import ENVS
 from dart_locomotion.learner import FitConfig
 
@@ -33,6 +35,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--envs", nargs="+", choices=sorted(ENVS), default=["hopper"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--methods", nargs="+", choices=METHOD_NAMES, default=list(METHOD_NAMES))
+    parser.add_argument(
+        "--random-traces",
+        nargs="+",
+        type=float,
+        default=[],
+        metavar="TRACE",
+        help="random-covariance supervisors of these simulated errors tr(Sigma) (appendix)",
+    )
     parser.add_argument("--iterations", type=int, default=20)
     parser.add_argument("--eval-iterations", nargs="+", type=int)
     parser.add_argument("--update-iterations", nargs="+", type=int)
@@ -52,7 +62,7 @@ def make_config(args, env: str, seed: int) -> ProtocolConfig:
     values = dict(
         env=env,
         seed=seed,
-        methods=tuple(args.methods),
+        methods=tuple(args.methods) + tuple(random_method(t) for t in args.random_traces),
         iterations=n,
         eval_iterations=tuple(evals),
         update_iterations=tuple(updates),

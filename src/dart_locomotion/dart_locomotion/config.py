@@ -1,14 +1,35 @@
-"""Typed configuration of the locomotion protocol: validated, unknown keys rejected."""
+"""Typed configuration of the locomotion protocol: validated, unknown keys rejected.
 
+Methods are the paper's five (METHOD_NAMES) and the appendix's random-covariance supervisors,
+named `random_<trace>` (e.g. `random_0.5`): a Wishart-random Sigma scaled to that trace, the
+simulated error tr(Sigma) of the appendix.
+"""
+
+import math
+import re
 from dataclasses import asdict, dataclass, field, fields
 
 from dart_locomotion.envs import env_spec
 from dart_locomotion.learner import FitConfig
 
-__all__ = ["METHOD_NAMES", "ProtocolConfig"]
+__all__ = ["METHOD_NAMES", "ProtocolConfig", "random_method", "random_trace"]
 
 # The paper's five methods (Sec. 5.1), in the order of its figure.
 METHOD_NAMES = ("bc", "dagger", "dagger_b", "isotropic", "dart")
+_RANDOM = re.compile(r"random_(\d+(?:\.\d*)?(?:e-?\d+)?)")
+
+
+def random_method(trace: float) -> str:
+    """The method name of a random-covariance supervisor of simulated error `trace`."""
+    if not (isinstance(trace, int | float) and math.isfinite(trace) and trace > 0):
+        raise ValueError(f"random covariance trace must be a finite number > 0; got {trace!r}")
+    return f"random_{trace:g}"
+
+
+def random_trace(name: str) -> float | None:
+    """The trace of a `random_<trace>` method name; None for any other name."""
+    match = _RANDOM.fullmatch(name)
+    return float(match.group(1)) if match and float(match.group(1)) > 0 else None
 
 
 @dataclass(frozen=True)
@@ -37,10 +58,11 @@ class ProtocolConfig:
         object.__setattr__(self, "update_iterations", tuple(sorted(set(self.update_iterations))))
         if isinstance(self.fit, dict):
             object.__setattr__(self, "fit", _from_dict(FitConfig, self.fit))
-        unknown = [m for m in self.methods if m not in METHOD_NAMES]
+        unknown = [m for m in self.methods if m not in METHOD_NAMES and random_trace(m) is None]
         if unknown or not self.methods or len(set(self.methods)) != len(self.methods):
             raise ValueError(
-                f"methods must be distinct names of {METHOD_NAMES}; got {self.methods}"
+                f"methods must be distinct names of {METHOD_NAMES} or random_<trace> (trace > "
+                f"0); got {self.methods}"
             )
         for name in ("iterations", "pairs_per_demo", "horizon", "eval_episodes"):
             if getattr(self, name) < 1:

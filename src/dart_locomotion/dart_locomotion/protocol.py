@@ -16,6 +16,14 @@ Iteration 1 is always a clean supervisor demonstration.
              sub-sampled into the training pairs), then Sigma = dart_math.scale_sigma(Sigma_hat,
              alpha, T) with alpha = dart_math.relative_alpha(alpha_multiple, Sigma_hat, T), so
              alpha_multiple = 1 is the paper's alpha = T tr(Sigma_hat): no extra knowledge.
+  random_<t> (appendix) N(label, Sigma) at every iteration after the first, Sigma a Wishart
+             draw (d degrees of freedom, identity scale; one per method and seed) scaled to
+             trace t: the simulated error E ||u - pi*(x)||^2 = tr(Sigma) of the appendix.
+
+Every evaluation also records the surrogate loss (mean ||pi_hat(x) - pi*(x)||^2, the fit's
+squared error summed over axes) on the robot's distribution (the states the learner visits in
+its evaluation episodes) and on the supervisor's (every state of the demonstrations collected
+so far, executed with that method's noise): the appendix's covariate-shift figure.
 
 Compute time is the CPU time of the learner's fits (all of them: DAgger's per demonstration,
 DAgger-B's and DART's at the updates, and the evaluation fits), cumulative per iteration.
@@ -27,14 +35,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dart_locomotion.config import METHOD_NAMES, ProtocolConfig
+from dart_locomotion.config import METHOD_NAMES, ProtocolConfig, random_trace
 from dart_locomotion.envs import action_limits, make_env
 from dart_locomotion.executors import make_executor
 from dart_locomotion.learner import MLPPolicy, fit_policy
 from dart_locomotion.supervisor import load_supervisor
 from dart_trainer.dart_math import estimate_sigma, relative_alpha, scale_sigma
 
-__all__ = ["METHODS", "Demo", "MethodRun", "collect", "evaluate", "run_method", "run_protocol"]
+__all__ = [
+    "METHODS",
+    "Demo",
+    "MethodRun",
+    "collect",
+    "evaluate",
+    "method_for",
+    "run_method",
+    "run_protocol",
+    "wishart_sigma",
+]
 
 EVAL_SEED = 1_000_000  # evaluation episode i of seed s resets with EVAL_SEED + 1000 s + i
 
@@ -75,18 +93,37 @@ def collect(env, supervisor, executor, rng, *, seed: int, robot=None) -> Demo:
     return Demo(np.array(states), np.array(labels), np.array(executed), np.array(rewards))
 
 
-def evaluate(env, policy, *, seed: int, episodes: int) -> list[float]:
-    """Returns of `policy` over the evaluation episodes of a seed (common to all methods)."""
-    out = []
+def evaluate(env, policy, *, seed: int, episodes: int, supervisor=None):
+    """Returns of `policy` over the evaluation episodes of a seed (common to all methods);
+    with `supervisor`, (returns, mean ||policy(x) - supervisor(x)||^2 over the visited x)."""
+    out, errors = [], []
     for i in range(episodes):
         obs, _ = env.reset(seed=EVAL_SEED + 1000 * seed + i)
         total, done = 0.0, False
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            action = policy(obs)
+            if supervisor is not None:
+                errors.append(float(np.sum((action - supervisor(obs)) ** 2)))
+            obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             done = terminated or truncated
         out.append(total)
-    return out
+    return out if supervisor is None else (out, float(np.mean(errors)))
+
+
+def surrogate_loss(policy, demos) -> float:
+    """Mean ||policy(x) - pi*(x)||^2 over every state of `demos` (the supervisor's
+    distribution under the noise they were executed with)."""
+    states = np.concatenate([d.states for d in demos])
+    labels = np.concatenate([d.labels for d in demos])
+    return float(np.mean(np.sum((policy(states) - labels) ** 2, axis=1)))
+
+
+def wishart_sigma(trace: float, dim: int, rng) -> np.ndarray:
+    """A Wishart(dim, I) draw A A^T scaled to trace `trace`."""
+    a = rng.standard_normal((dim, dim))
+    sigma = a @ a.T
+    return sigma * (trace / np.trace(sigma))
 
 
 class MethodRun:
@@ -177,6 +214,27 @@ class Isotropic(Method):
         return run.config.isotropic_variance * len(run.limits) if k > 1 else 0.0
 
 
+class RandomCovariance(Method):
+    """The appendix's supervisor with a random covariance of a given simulated error."""
+
+    def __init__(self, trace: float):
+        self.trace = trace
+
+    def _sigma(self, run):
+        if run.sigma is None:  # drawn once per method and seed, from the method's own stream
+            run.sigma = wishart_sigma(self.trace, len(run.limits), run.rng)
+            run.sigma_updates.append({"iteration": 2, "sigma": run.sigma.tolist()})
+        return run.sigma
+
+    def executor(self, k, run):
+        if k == 1:
+            return super().executor(k, run)
+        return make_executor("gaussian", limits=run.limits, sigma=self._sigma(run)), None
+
+    def intended_trace(self, k, run):
+        return self.trace if k > 1 else 0.0
+
+
 class DART(Method):
     def executor(self, k, run):
         if run.sigma is None:
@@ -227,9 +285,19 @@ if tuple(METHODS) != METHOD_NAMES:
     raise RuntimeError(f"METHODS {tuple(METHODS)} must match config.METHOD_NAMES")
 
 
+def method_for(name: str) -> Method:
+    """The method of a name: one of METHODS, or random_<trace>."""
+    if name in METHODS:
+        return METHODS[name]
+    trace = random_trace(name)
+    if trace is None:
+        raise ValueError(f"unknown method {name!r}; known: {list(METHODS)} or random_<trace>")
+    return RandomCovariance(trace)
+
+
 def run_method(name: str, config: ProtocolConfig, env, supervisor) -> MethodRun:
     """Run one method for config.iterations demonstrations; the records are on the result."""
-    method, run = METHODS[name], MethodRun(name, config, env, supervisor)
+    method, run = method_for(name), MethodRun(name, config, env, supervisor)
     for k in range(1, config.iterations + 1):
         method.before(k, run)
         executor, robot = method.executor(k, run)
@@ -256,13 +324,18 @@ def run_method(name: str, config: ProtocolConfig, env, supervisor) -> MethodRun:
         if k in config.eval_iterations:
             if run.policy is None or run.policy_demos != k:
                 run.fit(k)
-            rewards = evaluate(env, run.policy, seed=config.seed, episodes=config.eval_episodes)
+            rewards, robot_loss = evaluate(
+                env, run.policy, seed=config.seed, episodes=config.eval_episodes,
+                supervisor=supervisor,
+            )  # fmt: skip
             run.evaluations.append(
                 {
                     "iteration": k,
                     "demonstrations": k,
                     "reward": float(np.mean(rewards)),
                     "rewards": rewards,
+                    "robot_loss": robot_loss,
+                    "supervisor_loss": surrogate_loss(run.policy, run.demos),
                     "fit_seconds": run.fit_seconds,
                     "fits": run.fits,
                 }

@@ -70,6 +70,14 @@ def summarise(records: list[dict]) -> dict:
                     dict(iteration=k, **interval([p["evaluations"][j]["fit_seconds"] for p in per]))
                     for j, k in enumerate(evals)
                 ],
+                **{
+                    key: [
+                        dict(iteration=k, **interval([p["evaluations"][j][key] for p in per]))
+                        for j, k in enumerate(evals)
+                    ]
+                    for key in ("robot_loss", "supervisor_loss")
+                    if all(key in e for p in per for e in p["evaluations"])
+                },
                 "collection": [
                     dict(
                         iteration=k,
@@ -88,8 +96,30 @@ def _cell(point: dict, digits: int = 0) -> str:
     return f"{point['mean']:.{digits}f} ± {point['high'] - point['mean']:.{digits}f}"
 
 
+def _loss_table(methods: dict, evals: list) -> list[str]:
+    """The covariate shift: surrogate loss on the robot's / the supervisor's distribution."""
+    rows = [
+        "",
+        "Surrogate loss of the learner, robot's distribution / supervisor's (noisy) "
+        "distribution (mean over seeds):",
+        "",
+        "| method | " + " | ".join(f"loss @{k}" for k in evals) + " |",
+        "|---|" + "---|" * len(evals),
+    ]
+    for name, m in methods.items():
+        if "robot_loss" not in m:
+            return []
+        cells = [
+            f"{r['mean']:.3g} / {s['mean']:.3g}"
+            for r, s in zip(m["robot_loss"], m["supervisor_loss"], strict=True)
+        ]
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return rows
+
+
 def markdown(summary: dict) -> str:
-    """Per environment: learner reward at each evaluation, collection reward, fit time."""
+    """Per environment: learner reward at each evaluation, collection reward, fit time, and
+    the learner's loss on the robot's and on the supervisor's distribution."""
     lines = []
     for env, data in summary.items():
         methods = data["methods"]
@@ -112,6 +142,7 @@ def markdown(summary: dict) -> str:
             cells = [_cell(p) for p in m["reward"]]
             cells += [f"{collection:.0f}", _cell(m["fit_seconds"][-1], 1)]
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines += _loss_table(methods, evals)
         lines.append("")
     return "\n".join(lines)
 
