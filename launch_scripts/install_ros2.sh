@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Install launch_scripts/ros2 (the minimal `ros2 run`) as VENV/bin/ros2, unless a real ros2
+# Install launch_scripts/ros2 (the minimal ros2: `ros2 run` and inspection verbs) as VENV/bin/ros2, unless a real ros2
 # is on PATH (then it is used, and a stand-in of ours is removed) or VENV/bin/ros2 is
 # somebody else's. Never overwrites a real ros2.
 #   launch_scripts/install_ros2.sh VENV
@@ -33,5 +33,5 @@ shim=$(sed "1s|.*|#!$venv/bin/python|" "$here/ros2")
 if [ "$shim" != "$(cat "$target" 2>/dev/null)" ]; then
     printf '%s\n' "$shim" > "$target"
     chmod 755 "$target"
-    echo "setup: installed the minimal ros2 (only 'ros2 run') at $target"
+    echo "setup: installed the minimal ros2 ('ros2 run' and the inspection commands) at $target"
 fi

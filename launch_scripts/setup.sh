@@ -2,7 +2,7 @@
 # Set up everything `make run` and `make test` need, idempotently:
 #   1. Debian packages (only those missing): MuJoCo's software EGL rendering.
 #   2. .venv (Python 3.11) with the exact pins of requirements.lock.
-#   3. A minimal `ros2` (only `ros2 run`) in the venv, unless a real ros2 is on PATH.
+#   3. A minimal `ros2` (`ros2 run` and inspection verbs) in the venv, unless a real ros2 is on PATH.
 #   4. colcon build of src/ into ros2_ws/ (symlink install: Python edits need no rebuild).
 # Each step records what it did in a stamp; a second run with nothing changed does no
 # network work and takes about a second.

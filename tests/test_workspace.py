@@ -71,7 +71,8 @@ def run(cmd, **kwargs):
 
 
 def test_minimal_ros2_says_what_it_is_and_resolves_through_the_ament_index():
-    assert "implements only `ros2 run`" in run(["ros2", "--help"]).stdout
+    help_text = run(["ros2", "--help"]).stdout
+    assert "dart_teleop's minimal ros2" in help_text and "  topic" in help_text
     missing = run(["ros2", "run", "dart_teleop", "nope"])
     assert missing.returncode != 0 and "has: [" in missing.stderr and "'injector'" in missing.stderr
     assert "Package 'nopkg' not found" in run(["ros2", "run", "nopkg", "x"]).stderr
