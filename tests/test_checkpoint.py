@@ -177,3 +177,88 @@ def test_unreadable_weights_are_refused_without_unsafe_advice(saved):
     # torch's own text advises loading with weights_only=False or allowing the file's globals:
     # both run code from the file, so neither reaches the user
     assert "weights_only=False" not in text and "safe_globals" not in text
+
+
+def test_a_checkpoint_written_before_trunk_and_pose_input_loads_as_before(saved, trained):
+    images, model, _ = trained
+    meta = json.loads((saved / META_FILE).read_text())
+    assert meta["policy"]["trunk"] is None and meta["policy"]["pose_input"] is False
+    del meta["policy"]["trunk"], meta["policy"]["pose_input"]
+    (saved / META_FILE).write_text(json.dumps(meta))
+    checkpoint = load_checkpoint(saved)
+    assert checkpoint.config == CONFIG
+    np.testing.assert_array_equal(predict(checkpoint.model, images), predict(model, images))
+
+
+def test_a_pose_input_policy_round_trips_with_its_trunk_key(tmp_path):
+    from dataclasses import replace
+
+    config = replace(CONFIG, pose_input=True, trunk="0123456789abcdef")
+    model = PolicyNet(config)
+    path = save_checkpoint(tmp_path / "posed", model, episodes=[0])
+    checkpoint = load_checkpoint(path)
+    assert checkpoint.config == config
+    images = np.random.default_rng(1).integers(0, 256, (5, 24, 32, 3), dtype=np.uint8)
+    poses = np.random.default_rng(2).uniform(-0.3, 0.3, (5, 3))
+    np.testing.assert_array_equal(
+        predict(checkpoint.model, images, poses=poses), predict(model, images, poses=poses)
+    )
+    with pytest.raises(ValueError, match="poses: the policy takes the base pose"):
+        predict(checkpoint.model, images)
+    meta = json.loads((path / META_FILE).read_text())
+    meta["policy"]["trunk"] = "not a key!"
+    (path / META_FILE).write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match=r"bad policy: trunk must be None or a pretrained"):
+        load_checkpoint(path)
+
+
+def test_the_policy_node_answers_a_pose_policy_with_the_joint_state_of_the_images_stamp(
+    tmp_path, ros_context, monkeypatch
+):
+    from dataclasses import replace
+
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import Image, JointState
+
+    from dart_trainer import policy
+
+    model = PolicyNet(replace(CONFIG, pose_input=True))
+    path = save_checkpoint(tmp_path / "posed", model, episodes=[0])
+    node = policy.Policy(context=ros_context, parameter_overrides=[
+        Parameter("checkpoint", value=str(path)), Parameter("pose_wait", value=0.2)])  # fmt: skip
+    sent = []
+    monkeypatch.setattr(node, "pub", type("Pub", (), {"publish": staticmethod(sent.append)}))
+    rng = np.random.default_rng(4)
+
+    def image(sec):
+        msg = Image(height=24, width=32, encoding="rgb8", step=96)
+        msg.header.stamp.sec = sec
+        msg.data = rng.integers(0, 256, 24 * 32 * 3, dtype=np.uint8).tobytes()
+        return msg
+
+    def joints(sec, pose, names=("arm_lift_joint", "base_x", "base_y", "base_theta")):
+        msg = JointState(name=list(names), position=[0.23, *pose][-len(names) :])
+        msg.header.stamp.sec = sec
+        return msg
+
+    try:
+        assert node.joints_sub is not None  # subscribed because the policy takes the pose
+        first = image(1)
+        node.image_callback(first)  # the sim publishes the image first: it waits
+        node.joints_callback(joints(2, [0.5, 0.5, 0.5]))  # another stamp's: no answer
+        assert sent == []
+        node.joints_callback(joints(1, [0.1, -0.2, 0.05]))
+        assert len(sent) == 1 and sent[0].header.stamp.sec == 1
+        expected = predict(model, np.frombuffer(first.data, np.uint8).reshape(1, 24, 32, 3),
+                           poses=[[0.1, -0.2, 0.05]])[0]  # fmt: skip
+        got = [sent[0].twist.linear.x, sent[0].twist.linear.y, sent[0].twist.angular.z]
+        np.testing.assert_allclose(got, expected, rtol=1e-6)
+        node.image_callback(image(2))  # its joint state came first
+        assert len(sent) == 2 and sent[1].header.stamp.sec == 2
+        node.joints_callback(joints(3, [0.1], names=("arm_lift_joint", "base_x")))  # no base
+        node.image_callback(image(3))  # waits, then is given up: no answer, no crash
+        monkeypatch.setattr(policy.time, "monotonic", lambda: 1e12)
+        node.expire_callback()
+        assert len(sent) == 2 and not node.pairer.items
+    finally:
+        node.destroy_node()

@@ -267,3 +267,60 @@ def test_images_of_different_sizes_or_encodings_are_refused(tmp_path):
             out.write("/hsr/head_camera/image_raw", i, image_msg(i, np.zeros(shape, np.uint8)))
     with pytest.raises(DatasetError, match="episode_0000: images of different sizes: 3x6, 4x6"):
         load_session(mixed)
+
+
+def joint_state_msg(ns: int, names_positions: dict):
+    from bagmaker import TYPESTORE, _header
+
+    return TYPESTORE.types["sensor_msgs/msg/JointState"](
+        header=_header(ns, "base_footprint"), name=list(names_positions),
+        position=np.array(list(names_positions.values()), dtype=float),
+        velocity=np.empty(0), effort=np.empty(0),
+    )  # fmt: skip
+
+
+def write_posed_episode(bag, poses, *, skip_pose=()):
+    """An episode whose frame i has an image, label, command and (unless i in skip_pose) a
+    JointState of the same stamp with `poses[i]` among other joints, names shuffled."""
+    from bagmaker import EXECUTED, IMAGE, LABEL, SIGMA, sigma_msg, twist_msg
+
+    rng = np.random.default_rng(3)
+    stamps = 10**9 * 50 + 100_000_000 * np.arange(len(poses), dtype=np.int64) + 7
+    labels = rng.uniform(-0.2, 0.2, (len(poses), 3))
+    with BagWriter(bag, "mcap") as out:
+        out.write(SIGMA, int(stamps[0]) - 1, sigma_msg(SIGMA_A))
+        for i, ns in enumerate(stamps.tolist()):
+            out.write(IMAGE, ns, image_msg(ns, rng.integers(0, 256, (4, 6, 3), np.uint8)))
+            if i not in skip_pose:
+                x, y, theta = poses[i]
+                joints = {"arm_lift_joint": 0.23, "base_theta": theta, "base_x": x,
+                          "head_tilt_joint": -0.4, "base_y": y}  # fmt: skip
+                out.write("/hsr/joint_states", ns + 500, joint_state_msg(ns, joints))
+            out.write(LABEL, ns + 2000, twist_msg(ns, labels[i]))
+            out.write(EXECUTED, ns + 3000, twist_msg(ns, labels[i]))
+    return stamps, labels
+
+
+def test_poses_come_from_the_joint_states_of_each_images_stamp(tmp_path):
+    poses = np.array([[0.01 * i, -0.02 * i, 0.003 * i] for i in range(6)])
+    (tmp_path / "s").mkdir()
+    write_posed_episode(tmp_path / "s" / "episode_0000", poses, skip_pose=(4,))
+    data = load_session(tmp_path / "s", label_offset=1)  # the pose stays the image's own
+    assert len(data) == 5 and data.poses.shape == (5, 3)
+    expected = poses[:5].copy()
+    expected[4] = np.nan  # frame 4 had no joint state
+    np.testing.assert_array_equal(data.poses, expected)
+    report = data.report
+    assert report.total["samples_without_pose"] == 1
+    assert report.episodes[0].unmatched == 0  # a missing pose is no pairing error
+    assert "1 of 5 samples have no base pose (no hsr/joint_states" in report.summary()
+    episode = next(iter_episodes(tmp_path / "s"))
+    np.testing.assert_array_equal(episode.poses[:4], poses[:4])
+
+
+def test_a_bag_without_joint_states_gives_nan_poses_and_says_so(tmp_path):
+    make_session(tmp_path / "s", [EpisodeSpec(steps=4), EpisodeSpec(steps=3)])
+    data = load_session(tmp_path / "s")
+    assert data.poses.shape == (7, 3) and np.all(np.isnan(data.poses))
+    assert data.report.total["samples_without_pose"] == 7
+    assert "7 of 7 samples have no base pose" in data.report.summary()

@@ -293,3 +293,86 @@ def test_augmented_fit_is_seeded_and_still_learns(data):
     (a, report), (b, _) = (fit(images, labels, ids, config, policy_config=SMALL) for _ in range(2))
     assert all(torch.equal(v, b.state_dict()[k]) for k, v in a.state_dict().items())
     assert report.train_loss[-1] < 0.5 * report.train_loss[0]
+
+
+# ---- the base pose as an input, an explicit validation set ----
+
+POSED = replace(SMALL, pose_input=True)
+
+
+def pose_data(n=240, seed=0):
+    """One constant image; the label is a function of the base pose alone."""
+    rng = np.random.default_rng(seed)
+    poses = np.column_stack([rng.uniform(-0.1, 0.35, n), rng.uniform(-0.6, 0.4, n),
+                             rng.uniform(-0.3, 0.3, n)])  # fmt: skip
+    labels = np.column_stack([0.5 * (poses[:, 0] - 0.1), 0.3 * poses[:, 1], 0.5 * poses[:, 2]])
+    images = np.full((n, SIZE, SIZE, 3), 90, np.uint8)
+    return images, labels, np.repeat(np.arange(n // 20), 20), poses
+
+
+def test_a_pose_input_policy_learns_what_the_image_cannot_show():
+    images, labels, ids, poses = pose_data()
+    config = replace(QUICK, epochs=80)
+    posed, report = fit(images, labels, ids, config, POSED, poses=poses)
+    _, blind_report = fit(images, labels, ids, config, SMALL, poses=poses)  # poses unused
+    val = np.isin(ids, report.val_episodes)
+    error = np.mean((predict(posed, images[val], poses=poses[val]) - labels[val]) ** 2)
+    assert error < 0.1 * labels[val].var(axis=0).mean()
+    assert report.best_val_loss == pytest.approx(error, rel=1e-4)
+    assert blind_report.best_val_loss > 0.5 * labels[val].var(axis=0).mean()
+
+
+def test_a_pose_input_policy_refuses_missing_or_nan_poses_naming_the_field():
+    images, labels, ids, poses = pose_data(n=40)
+    with pytest.raises(ValueError, match=r"poses: the policy takes the base pose"):
+        fit(images, labels, ids, QUICK, POSED)
+    bad = poses.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"poses: 1 of 40 poses are not finite"):
+        fit(images, labels, ids, QUICK, POSED, poses=bad)
+    with pytest.raises(ValueError, match=r"poses must be \(N, 3\).*got \(40, 2\)"):
+        fit(images, labels, ids, QUICK, POSED, poses=poses[:, :2])
+    model = PolicyNet(POSED)
+    with pytest.raises(ValueError, match=r"poses: 1 of 40 poses are not finite"):
+        predict(model, images, poses=bad)
+    with pytest.raises(ValueError, match=r"val poses: the policy takes the base pose"):
+        fit(images, labels, ids, QUICK, POSED, poses=poses, val=(images, labels, None))
+
+
+def test_an_explicit_validation_set_replaces_the_episode_split(data):
+    images, labels, ids = data
+    held_images, held_labels, _ = blob_data(episodes=4, seed=1)
+    config = replace(QUICK, epochs=5, patience=None, val_fraction=0.5)
+    model, report = fit(images, labels, ids, config, SMALL, val=(held_images, held_labels, None))
+    assert report.train_episodes == np.unique(ids).tolist() and report.val_episodes == []
+    assert report.n_train_samples == len(images) and report.n_val_samples == len(held_images)
+    error = np.mean((predict(model, held_images) - held_labels) ** 2)
+    assert report.val_loss[report.best_epoch] == pytest.approx(error, rel=1e-4)
+    with pytest.raises(ValueError, match=r"val must be a tuple \(images, labels, poses"):
+        fit(images, labels, ids, config, SMALL, val=(held_images, held_labels))
+    with pytest.raises(ValueError, match=r"val images are \(16, 16, 3\); the training"):
+        fit(images, labels, ids, config, SMALL, val=(held_images[:, :16, :16], held_labels, None))
+
+
+def test_predict_keeps_its_positional_batch_size(data, fitted):
+    images, _, _ = data
+    model, _ = fitted
+    np.testing.assert_allclose(
+        predict(model, images[:10], 3), predict(model, images[:10]), atol=1e-6
+    )
+
+
+def test_the_policy_node_pairs_each_image_with_the_pose_of_its_stamp():
+    from dart_trainer.policy import PosePairer
+
+    pairer = PosePairer(wait=0.5, keep=3)
+    assert pairer.add_image((1, 0), "image1", now=0.0) is None  # the image comes first
+    assert pairer.add_pose((2, 0), "pose2") is None  # a pose before its image waits too
+    assert pairer.add_pose((1, 0), "pose1") == ("image1", "pose1")
+    assert pairer.add_image((2, 0), "image2", now=0.1) == ("image2", "pose2")
+    assert pairer.add_image((3, 0), "image3", now=0.2) is None
+    assert pairer.expire(now=0.6) == [] and pairer.expire(now=0.8) == [(3, 0)]
+    assert pairer.add_pose((3, 0), "pose3") is None  # its image was given up on
+    for k in range(5):  # bounded: the oldest waiting images go first
+        pairer.add_image((10 + k, 0), k, now=1.0)
+    assert list(pairer.items) == [(12, 0), (13, 0), (14, 0)]

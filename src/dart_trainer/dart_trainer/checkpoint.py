@@ -3,7 +3,11 @@
 meta.json (format version 1):
   format_version   1
   policy           the PolicyConfig: image_size, input_size, channels, hidden, action_limits,
-                   mean, std (everything needed to rebuild the net and preprocess its images)
+                   mean, std (everything needed to rebuild the net and preprocess its images),
+                   trunk (the pretrained trunk's cache key, or null: a record only, the
+                   weights are all in model.pt) and pose_input (whether the net takes the
+                   base pose); a policy without the last two (written before they existed)
+                   reads as trunk null, pose_input false: the same net as before
   episodes         the episodes it was trained on, as the caller names them (strings or ints)
   sigma_history    the Sigmas of the rounds so far, each 3x3 over [vx, vy, wz]
   train_report     TrainReport.to_dict() of the fit, or null

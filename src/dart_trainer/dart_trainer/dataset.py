@@ -10,9 +10,13 @@ command of frame i + k (those stamped like frame i + k's image): the last k imag
 /dart/sigma logged at or before the command's stamp (the bag's first before one arrives).
 Nothing unmatched is dropped silently: each episode has an `EpisodeReport` of what could not
 be paired, and why; a pair holding a NaN or an infinity is not kept either, and is counted.
+The base pose of a frame, [base_x, base_y, base_theta] (by joint name) from the
+hsr/joint_states stamped like its image (the observation it describes, whatever the offset),
+is NaN where the bag has none (the report counts those samples: `samples_without_pose`).
 
     data = load_session(["data/s1", "data/s2"], label_offset=5)
     data.images[j], data.labels[j], data.executed[j], data.sigma[j], data.episode[j]
+    data.poses[j]  # [base_x, base_y, base_theta] of image j, NaN when not recorded
     for ep in iter_episodes("data/s1"):  # one episode in memory at a time
         ...
 """
@@ -51,7 +55,16 @@ __all__ = [
 
 # The contract's names of what a bag must hold; resolved in the namespace the graph ran in
 # (`/robot2/hsr/cmd_vel` for a session recorded under `-r __ns:=/robot2`).
-READ = (names.IMAGE, names.SUPERVISOR_CMD, names.EXECUTED_CMD, names.SIGMA, names.EPISODE)
+READ = (
+    names.IMAGE,
+    names.SUPERVISOR_CMD,
+    names.EXECUTED_CMD,
+    names.SIGMA,
+    names.EPISODE,
+    names.JOINT_STATES,
+)
+BASE_JOINTS = ("base_x", "base_y", "base_theta")  # the pose, by name in a JointState
+NO_POSE = (np.nan, np.nan, np.nan)
 LOADABLE = (*MANIFEST_LOADABLE, "unlisted")  # else: incomplete, recording, discarded
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)  # for bags without embedded definitions
 BAG_ERRORS = (AnyReaderError, ReaderError, SerdeError, OSError, sqlite3.Error, struct.error)
@@ -83,7 +96,7 @@ ERRORS = (
     "executed_without_image",
     "nonfinite",
 )
-NOT_ERRORS = ("terminal", "offset_head", "offset_tail", "duplicates")
+NOT_ERRORS = ("terminal", "offset_head", "offset_tail", "duplicates", "samples_without_pose")
 COUNTS = ("images", "samples", *ERRORS, *NOT_ERRORS)
 
 
@@ -104,6 +117,9 @@ class EpisodeReport:
     offset_head: int  # by design: label frames before frame label_offset answer no image
     offset_tail: int  # by design: the label frame lies past the episode's end
     duplicates: int  # a message whose topic had its stamp already (a resent one): ignored
+    samples_without_pose: int = 0  # kept samples whose image has no hsr/joint_states of its
+    # stamp carrying base_x, base_y, base_theta: their pose is NaN (a pose_input policy
+    # refuses them; the others do not need it)
 
     @property
     def unmatched(self) -> int:
@@ -126,6 +142,12 @@ class Report:
             if e.unmatched:
                 bad = {n: getattr(e, n) for n in ERRORS if getattr(e, n)}
                 lines.append(f"  {e.session}/{e.dir}: {bad}")
+        if no_pose := self.total["samples_without_pose"]:
+            lines.append(
+                f"  {no_pose} of {self.total['samples']} samples have no base pose (no "
+                f"{names.JOINT_STATES} of the image's stamp): poses are NaN there, which a "
+                "policy with pose_input refuses"
+            )
         lines += [f"  skipped {e.path} (status {e.status})" for e in self.skipped]
         return "\n".join(lines)
 
@@ -138,6 +160,7 @@ class Episode:
     sigma: np.ndarray  # (n, 3, 3) Sigma in force for the executed command
     stamps: np.ndarray  # (n,) int64 ns, the image's stamp
     report: EpisodeReport
+    poses: np.ndarray = None  # (n, 3) [base_x, base_y, base_theta] of the image, NaN if none
 
     def __post_init__(self):
         _check_lengths(self)
@@ -152,6 +175,7 @@ class Dataset:
     episode: np.ndarray  # (N,) int64: index into report.episodes
     stamps: np.ndarray  # (N,) int64 ns, the image's stamp
     report: Report
+    poses: np.ndarray = None  # (N, 3) [base_x, base_y, base_theta] of the image, NaN if none
 
     def __post_init__(self):
         _check_lengths(self)
@@ -161,6 +185,8 @@ class Dataset:
 
 
 def _check_lengths(arrays) -> None:
+    if arrays.poses is None:  # built without poses: none recorded
+        object.__setattr__(arrays, "poses", np.full((len(arrays.stamps), 3), np.nan))
     sizes = {f.name: len(getattr(arrays, f.name)) for f in fields(arrays) if f.name != "report"}
     if len(set(sizes.values())) > 1:
         raise ValueError(f"arrays of different lengths: {sizes}")
@@ -250,6 +276,7 @@ def load_session(paths, *, label_offset: int = 0) -> Dataset:
         episode=np.repeat(np.arange(len(episodes)), [len(e.stamps) for e in episodes]),
         stamps=cat("stamps").astype(np.int64, copy=False),
         report=Report(tuple(e.report for e in episodes), tuple(skipped)),
+        poses=cat("poses", (3,)),
     )
 
 
@@ -284,11 +311,21 @@ def _namespace(bag: Path, topics) -> str:
         raise DatasetError(f"{bag}: {err}") from err
 
 
+def _base_pose(msg) -> tuple[float, float, float]:
+    """[base_x, base_y, base_theta] of a JointState by joint name; NaN when one is missing."""
+    positions = dict(zip(msg.name, np.asarray(msg.position, dtype=float).tolist(), strict=False))
+    if not all(name in positions for name in BASE_JOINTS):
+        return NO_POSE
+    return tuple(positions[name] for name in BASE_JOINTS)
+
+
 def _read_bag(bag: Path):
-    """Images, labels and commands by stamp, Sigmas by log time, the done stamp, duplicates."""
+    """Images, labels, commands and base poses by stamp, Sigmas by log time, the done stamp,
+    duplicates."""
     if not (bag / "metadata.yaml").is_file():
         raise DatasetError(f"{bag}: not a rosbag2 bag (no metadata.yaml)")
-    by_topic = {names.IMAGE: {}, names.SUPERVISOR_CMD: {}, names.EXECUTED_CMD: {}}
+    by_topic = {names.IMAGE: {}, names.SUPERVISOR_CMD: {}, names.EXECUTED_CMD: {},
+                names.JOINT_STATES: {}}  # fmt: skip
     sigmas, done, duplicates = [], None, 0
     try:
         with AnyReader([bag], default_typestore=TYPESTORE) as reader:
@@ -317,6 +354,8 @@ def _read_bag(bag: Path):
                         continue
                     if name == names.IMAGE:
                         store[stamp] = _image(msg, bag)
+                    elif name == names.JOINT_STATES:
+                        store[stamp] = _base_pose(msg)
                     else:
                         store[stamp] = tuple(twist_to_action(msg.twist))
     except BAG_ERRORS as err:
@@ -332,7 +371,7 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
     if not bag.is_dir():
         raise DatasetError(f"{bag}: no such bag directory (episode {entry.episode}, "
                            f"status {entry.status})")  # fmt: skip
-    images, labels, executed, sigmas, done, duplicates = _read_bag(bag)
+    images, labels, executed, joints, sigmas, done, duplicates = _read_bag(bag)
     frames = np.array(sorted(images), dtype=np.int64)
     shapes = {img.shape for img in images.values()}
     if len(shapes) > 1:
@@ -366,10 +405,13 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
     counts["executed_without_image"] = len(executed.keys() - image_stamps)
     counts["duplicates"] = duplicates
     counts["offset_head"] = min(label_offset, len(frames))
+    stamps = frames[keep]
+    poses = np.array([joints.get(s, NO_POSE) for s in stamps.tolist()], dtype=float)
+    poses = poses.reshape(-1, 3)
+    counts["samples_without_pose"] = int(np.sum(~np.all(np.isfinite(poses), axis=1)))
     report = EpisodeReport(str(entry.session), entry.episode, entry.dir, len(frames),
                            len(keep), **counts)  # fmt: skip
     shape = next(iter(shapes), (0, 0, 3))
-    stamps = frames[keep]
     return Episode(
         images=np.stack([images[s] for s in stamps.tolist()])
         if keep
@@ -379,6 +421,7 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
         sigma=_sigma_at(np.array(keep_at, dtype=np.int64), sigmas, entry),
         stamps=stamps,
         report=report,
+        poses=poses,
     )
 
 

@@ -1,6 +1,8 @@
 """The policy node: the learned CNN drives from the head image.
 
   sub  hsr/head_camera/image_raw (rgb8)
+  sub  hsr/joint_states (only for a checkpoint whose policy has pose_input): base_x, base_y,
+       base_theta of the image's stamp
   pub  `output` (TwistStamped), stamped like the image it answers:
        dart/robot/cmd_vel (DAgger: the injector mixes it with the supervisor) or
        hsr/cmd_vel (evaluation: the policy drives the sim alone)
@@ -8,14 +10,24 @@
 Setting `checkpoint` at run time loads the new one (after a retrain), and with
 `follow_trainer` so does every checkpoint the trainer announces; a checkpoint that does not
 fit (missing, another image size) is refused and the current one stays in force.
+
+A pose-input policy answers an image once the joint state of the same stamp is there (the sim
+publishes both with the observation's stamp, the image first). An image waits at most
+`pose_wait` seconds (wall clock) for it, then goes unanswered with a throttled warning; a
+joint state without the base joints is ignored, with a warning. `PosePairer` is the ROS-free
+matching.
 """
+
+import time
+from collections import OrderedDict
 
 import numpy as np
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
 
 from dart_interface import names, qos
@@ -27,12 +39,62 @@ from dart_trainer.training import predict
 
 OUTPUTS = (names.ROBOT_CMD, names.EXECUTED_CMD)
 IMAGE_QOS = 10  # keep-last 10, reliable: as the sim's camera
+JOINT_QOS = 10  # as the sim publishes them
+BASE_JOINTS = ("base_x", "base_y", "base_theta")
+KEEP = 32  # images waiting for their pose, and poses waiting for their image, at most
 PARAMS = (
     ParamSpec("checkpoint", "", "checkpoint directory; setting it at run time loads the new one"),
     ParamSpec("output", names.ROBOT_CMD, "where commands go", choices=OUTPUTS, read_only=True),
     ParamSpec("follow_trainer", False, f"load every checkpoint announced on "
               f"{names.TRAINER_CHECKPOINT} (DAgger)", read_only=True),
+    ParamSpec("pose_wait", 0.5, f"seconds an image waits for the {names.JOINT_STATES} of its "
+              "stamp (pose-input policies)", low=0.001, high=60.0, read_only=True),
 )  # fmt: skip
+
+
+class PosePairer:
+    """Pairs items (images) with poses by stamp, whichever comes first; bounded.
+
+    add_image / add_pose return (item, pose) once both of a stamp are there, else None and
+    keep the one given (at most `keep` of each; the oldest goes first). expire(now) drops and
+    returns the stamps of items that waited longer than `wait` seconds."""
+
+    def __init__(self, wait: float, keep: int = KEEP):
+        self.wait, self.keep = wait, keep
+        self.items: OrderedDict = OrderedDict()  # stamp -> (item, arrival time)
+        self.poses: OrderedDict = OrderedDict()  # stamp -> pose
+
+    def add_image(self, stamp, item, now: float):
+        if stamp in self.poses:
+            return item, self.poses.pop(stamp)
+        self.items[stamp] = (item, now)
+        while len(self.items) > self.keep:
+            self.items.popitem(last=False)
+        return None
+
+    def add_pose(self, stamp, pose):
+        if stamp in self.items:
+            return self.items.pop(stamp)[0], pose
+        self.poses[stamp] = pose
+        while len(self.poses) > self.keep:
+            self.poses.popitem(last=False)
+        return None
+
+    def expire(self, now: float) -> list:
+        late = [stamp for stamp, (_, since) in self.items.items() if now - since > self.wait]
+        for stamp in late:
+            del self.items[stamp]
+        return late
+
+
+def base_pose(msg) -> np.ndarray | None:
+    """[base_x, base_y, base_theta] of a JointState by name; None when one is missing or not
+    finite."""
+    positions = dict(zip(msg.name, msg.position, strict=False))
+    if not all(name in positions for name in BASE_JOINTS):
+        return None
+    pose = np.array([positions[name] for name in BASE_JOINTS], dtype=np.float64)
+    return pose if np.all(np.isfinite(pose)) else None
 
 
 class Policy(Node):
@@ -42,8 +104,14 @@ class Policy(Node):
         self.checkpoint = self._load(p["checkpoint"])  # ValueError: no start without a policy
         self.add_on_set_parameters_callback(self.checkpoint_callback)
         self.answered = 0
+        self.pairer = PosePairer(p["pose_wait"])
+        self.joints_sub = None
         self.pub = self.create_publisher(TwistStamped, p["output"], qos.COMMAND_QOS)
         self.create_subscription(Image, names.IMAGE, self.image_callback, IMAGE_QOS)
+        self._subscribe_poses()
+        # On the steady clock: in lockstep, sim time stands still while an image waits.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(min(0.05, p["pose_wait"] / 2), self.expire_callback, clock=steady)
         if p["follow_trainer"]:
             self.create_subscription(
                 String, names.TRAINER_CHECKPOINT, self.trainer_callback, qos.LATCHED_QOS
@@ -80,6 +148,7 @@ class Policy(Node):
                         f"the current {self.checkpoint.config.image_size}",
                     )
                 self.checkpoint = loaded
+                self._subscribe_poses()
                 self.get_logger().info(f"loaded {param.value}")
         return SetParametersResult(successful=True)
 
@@ -93,8 +162,47 @@ class Policy(Node):
             )
             return
         image = np.frombuffer(msg.data, np.uint8).reshape(1, msg.height, msg.width, 3)
-        action = predict(self.checkpoint.model, image)[0]
-        self.pub.publish(command_msg(msg.header.stamp, action))
+        if not self.checkpoint.config.pose_input:
+            self._answer(msg.header.stamp, image, None)
+            return
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if pair := self.pairer.add_image(stamp, (msg.header.stamp, image), time.monotonic()):
+            self._answer(*pair[0], pair[1])
+
+    def joints_callback(self, msg: JointState) -> None:
+        pose = base_pose(msg)
+        if pose is None:
+            self.get_logger().warning(
+                f"{names.JOINT_STATES} without finite {', '.join(BASE_JOINTS)} (names "
+                f"{list(msg.name)}): ignored",
+                throttle_duration_sec=5.0,
+            )
+            return
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if pair := self.pairer.add_pose(stamp, pose):
+            self._answer(*pair[0], pair[1])
+
+    def expire_callback(self) -> None:
+        if late := self.pairer.expire(time.monotonic()):
+            sec, nanosec = late[-1]
+            self.get_logger().warning(
+                f"{len(late)} image(s) got no {names.JOINT_STATES} of their stamp within "
+                f"{self.pairer.wait} s (latest {sec}.{nanosec:09d}): not answered",
+                throttle_duration_sec=5.0,
+            )
+
+    def _subscribe_poses(self) -> None:
+        if self.checkpoint.config.pose_input and self.joints_sub is None:
+            self.joints_sub = self.create_subscription(
+                JointState, names.JOINT_STATES, self.joints_callback, JOINT_QOS
+            )
+
+    def _answer(self, stamp, image: np.ndarray, pose: np.ndarray | None) -> None:
+        if self.checkpoint.config.pose_input and pose is None:
+            return  # a pose-input policy loaded while this image waited for nothing
+        poses = None if pose is None else pose[None]
+        action = predict(self.checkpoint.model, image, poses=poses)[0]
+        self.pub.publish(command_msg(stamp, action))
         self.answered += 1
 
 

@@ -3,8 +3,16 @@
 `preprocess` turns uint8 images (N, H, W, 3) into the net's input (N, 3, h, w): an area
 downsample to the configured net input size, then per-channel normalisation with the mean and
 standard deviation stored in the config (in units of the full 0..255 range, as fractions).
-`PolicyNet` maps that input through stride-2 convolutions and one hidden layer to 3 outputs
-bounded to the action limits by `limits * tanh(.)`.
+`PolicyNet` maps that input through stride-2 convolutions (`features`, the *trunk*) and one
+hidden layer (`head`) to 3 outputs bounded to the action limits by `limits * tanh(.)`.
+
+Two optional inputs (config fields whose defaults give the original net, so old checkpoints
+load exactly as before):
+  trunk       the cache key of a pretrained trunk (dart_trainer.pretrain) whose weights
+              initialise `features` when fitting; a record only once a checkpoint holds weights.
+  pose_input  the head also receives the base pose [x, y, theta] (world frame, as the sim's
+              hsr/joint_states give it) as `pose_features`: [(x - cx) / sx, (y - cy) / sy,
+              cos theta, sin theta], concatenated after the flattened conv features.
 
 The config is part of a checkpoint's metadata: everything needed to rebuild the net and to
 feed it the same images it was trained on.
@@ -23,9 +31,13 @@ from dart_interface.actions import limits
 __all__ = [
     "ACTION_DIM",
     "CHANNELS_LAST",
+    "POSE_CENTRE",
+    "POSE_SCALE",
     "PolicyConfig",
     "PolicyNet",
     "channel_stats",
+    "check_poses",
+    "pose_features",
     "preprocess",
 ]
 
@@ -34,6 +46,11 @@ ACTION_DIM = 3  # [vx, vy, wz]
 # default net: training 1.1-1.2x, inference up to 2x faster than contiguous NCHW. cuDNN
 # supports it as well (not timed here).
 CHANNELS_LAST = torch.channels_last
+# Base x, y (m) normalisation of the pose input: about the centre and half-width of the region
+# the expert's episodes cover (x -0.11..0.33, y -0.59..0.35 over 12 noisy episodes).
+POSE_CENTRE = (0.1, -0.1)
+POSE_SCALE = (0.25, 0.5)
+POSE_FEATURES = 4  # [x, y, cos theta, sin theta], normalised
 
 
 def _int_pair(name: str, value) -> tuple[int, int]:
@@ -74,8 +91,19 @@ class PolicyConfig:
     # Per-channel (r, g, b) mean and standard deviation of pixel / 255, used to normalise.
     mean: tuple[float, float, float] = (0.5, 0.5, 0.5)
     std: tuple[float, float, float] = (0.25, 0.25, 0.25)
+    # Cache key of the pretrained trunk that initialises the conv layers (None: random init).
+    trunk: str | None = None
+    # The head also receives the normalised base pose (see pose_features).
+    pose_input: bool = False
 
     def __post_init__(self):
+        if self.trunk is not None and (not isinstance(self.trunk, str) or not self.trunk.isalnum()):
+            raise ValueError(
+                f"trunk must be None or a pretrained trunk's cache key (letters and digits, "
+                f"as dart_trainer.pretrain prints it); got {self.trunk!r}"
+            )
+        if not isinstance(self.pose_input, bool):
+            raise ValueError(f"pose_input must be true or false; got {self.pose_input!r}")
         image_size = _int_pair("image_size", self.image_size)
         input_size = _int_pair("input_size", self.input_size)
         if input_size[0] > image_size[0] or input_size[1] > image_size[1]:
@@ -202,8 +230,47 @@ def preprocess(
     return torch.addcmul(-mean / std, x.permute(0, 3, 1, 2), 1.0 / (255.0 * count * std), out=out)
 
 
+def pose_features(poses: torch.Tensor) -> torch.Tensor:
+    """Base poses (N, 3) [x, y, theta] -> the net's pose input (N, 4), float32."""
+    if poses.ndim != 2 or poses.shape[1] != 3:
+        raise ValueError(f"poses must be (N, 3) [base_x, base_y, base_theta]; got "
+                         f"{tuple(poses.shape)}")  # fmt: skip
+    poses = poses.float()
+    centre = torch.tensor(POSE_CENTRE, device=poses.device)
+    scale = torch.tensor(POSE_SCALE, device=poses.device)
+    theta = poses[:, 2:3]
+    return torch.cat([(poses[:, :2] - centre) / scale, torch.cos(theta), torch.sin(theta)], 1)
+
+
+def check_poses(poses, n: int, config: PolicyConfig, field: str = "poses") -> np.ndarray | None:
+    """poses as a float32 (n, 3) array when config.pose_input, else None (they are unused).
+
+    A pose-input policy needs finite poses: a missing argument or a NaN (a bag recorded
+    without hsr/joint_states) is a ValueError naming `field`."""
+    if not config.pose_input:
+        return None
+    if poses is None:
+        raise ValueError(
+            f"{field}: the policy takes the base pose (pose_input=True); pass {field} "
+            f"(N, 3) [base_x, base_y, base_theta] aligned with the images"
+        )
+    array = np.asarray(poses, dtype=np.float32)
+    if array.shape != (n, 3):
+        raise ValueError(f"{field} must be (N, 3) [base_x, base_y, base_theta] for N = {n} "
+                         f"images; got {array.shape}")  # fmt: skip
+    bad = ~np.all(np.isfinite(array), axis=1)
+    if np.any(bad):
+        raise ValueError(
+            f"{field}: {int(bad.sum())} of {n} poses are not finite (NaN: no hsr/joint_states "
+            f"of the image's stamp in the bag?); the policy has pose_input=True and needs "
+            f"finite [base_x, base_y, base_theta]"
+        )
+    return array
+
+
 class PolicyNet(nn.Module):
-    """Preprocessed image (N, 3, h, w) -> [vx, vy, wz] (N, 3) within +-config.action_limits."""
+    """Preprocessed image (N, 3, h, w) [and base pose (N, 3) when config.pose_input] ->
+    [vx, vy, wz] (N, 3) within +-config.action_limits."""
 
     def __init__(self, config: PolicyConfig):
         super().__init__()
@@ -222,7 +289,9 @@ class PolicyNet(nn.Module):
         self.features = nn.Sequential(*layers)
         self.head = nn.Sequential(
             nn.Flatten(),
-            nn.Linear(in_channels * height * width, config.hidden),
+            nn.Linear(
+                in_channels * height * width + POSE_FEATURES * config.pose_input, config.hidden
+            ),
             nn.ReLU(inplace=True),
             nn.Linear(config.hidden, ACTION_DIM),
         )
@@ -231,6 +300,12 @@ class PolicyNet(nn.Module):
         self.register_buffer("limits", limits, persistent=False)
         self.to(memory_format=CHANNELS_LAST)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, pose: torch.Tensor | None = None) -> torch.Tensor:
+        """pose: raw base poses (N, 3), required when config.pose_input, else ignored."""
         x = x.contiguous(memory_format=CHANNELS_LAST)  # a no-op for preprocess's output
-        return self.limits * torch.tanh(self.head(self.features(x)))
+        if not self.config.pose_input:
+            return self.limits * torch.tanh(self.head(self.features(x)))
+        if pose is None:
+            raise ValueError("pose: this PolicyNet has pose_input=True; pass the base poses")
+        flat = torch.cat([self.head[0](self.features(x)), pose_features(pose)], dim=1)
+        return self.limits * torch.tanh(self.head[1:](flat))

@@ -2,8 +2,13 @@
 
 `fit` takes plain arrays: uint8 images (N, H, W, 3), clean labels (N, 3) and one episode id per
 sample. Whole episodes are held out for validation (frames of one episode are correlated, so a
-frame-wise split would overstate how well the policy generalises); training minimises the MSE
+frame-wise split would overstate how well the policy generalises), unless an explicit
+validation set is given (`val=`), which then replaces the split; training minimises the MSE
 to the labels and stops early on the validation loss, restoring the best epoch's weights.
+
+A policy with `pose_input` also takes the base pose of each image (`poses=`, (N, 3)); one with
+a `trunk` key starts its conv layers from that pretrained trunk (dart_trainer.pretrain, read
+from its cache), optionally frozen (`freeze_trunk`).
 
 The images are preprocessed once, in chunks, into one float tensor at the net's input size on
 the training device (10,000 images at 64x64 take 490 MB); batches are gathered from it.
@@ -31,6 +36,7 @@ from dart_trainer.policy_net import (
     PolicyConfig,
     PolicyNet,
     channel_stats,
+    check_poses,
     preprocess,
 )
 
@@ -75,6 +81,8 @@ class TrainConfig:
     # Random-shift augmentation: each training image moved by up to this many pixels of the
     # net's input in x and y (edges replicated), drawn anew every batch; 0: none.
     augment_shift: int = 0
+    # Keep the conv layers (the trunk) as initialised: only the head is trained.
+    freeze_trunk: bool = False
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "eval_batch_size"):
@@ -104,8 +112,9 @@ class TrainConfig:
             torch.device(self.device)
         except (RuntimeError, TypeError) as err:
             raise ValueError(f"device must name a torch device; got {self.device!r}") from err
-        if not isinstance(self.progress, bool):
-            raise ValueError(f"progress must be true or false; got {self.progress!r}")
+        for name in ("progress", "freeze_trunk"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false; got {getattr(self, name)!r}")
 
     @classmethod
     def from_dict(cls, data: Mapping) -> "TrainConfig":
@@ -187,20 +196,27 @@ def _device_of(model: torch.nn.Module) -> torch.device:
 
 
 @torch.inference_mode()
-def _squared_error(model: PolicyNet, x: torch.Tensor, y: torch.Tensor, batch_size: int):
-    """Sum of squared errors over x, as a 0-d tensor on the device (no host sync)."""
+def _squared_error(model: PolicyNet, x: torch.Tensor, y: torch.Tensor, batch_size: int, p=None):
+    """Sum of squared errors over x (poses p or None), as a 0-d tensor on the device."""
     total = torch.zeros((), device=x.device)
     for start in range(0, len(x), batch_size):
         stop = start + batch_size
-        total += F.mse_loss(model(x[start:stop]), y[start:stop], reduction="sum")
+        pose = None if p is None else p[start:stop]
+        total += F.mse_loss(model(x[start:stop], pose), y[start:stop], reduction="sum")
     return total
 
 
-def predict(model: PolicyNet, images: np.ndarray, batch_size: int = 64) -> np.ndarray:
+def predict(
+    model: PolicyNet, images: np.ndarray, batch_size: int = 64, *, poses=None
+) -> np.ndarray:
     """Actions (N, 3), float64, within +-model.config.action_limits, for uint8 images
-    (N, H, W, 3), evaluated in eval mode on the model's device, batch_size at a time."""
+    (N, H, W, 3), evaluated in eval mode on the model's device, batch_size at a time.
+
+    poses: (N, 3) base poses [x, y, theta], required (finite) by a pose_input policy and
+    ignored by the others."""
     if batch_size <= 0:
         raise ValueError(f"batch_size must be positive; got {batch_size}")
+    pose_array = check_poses(poses, len(images), model.config)
     device = _device_of(model)
     limits = np.asarray(model.config.action_limits)
     out = np.empty((len(images), ACTION_DIM))
@@ -213,7 +229,10 @@ def predict(model: PolicyNet, images: np.ndarray, batch_size: int = 64) -> np.nd
                 if not part.flags.writeable:  # torch warns on read-only memory; copy instead
                     part = part.copy()
                 batch = torch.from_numpy(part)
-                actions = model(preprocess(batch.to(device), model.config))
+                pose = None
+                if pose_array is not None:
+                    pose = torch.from_numpy(pose_array[start : start + batch_size]).to(device)
+                actions = model(preprocess(batch.to(device), model.config), pose)
                 out[start : start + len(batch)] = actions.cpu().numpy()
     finally:
         model.train(was_training)
@@ -258,25 +277,27 @@ def random_shift(x: torch.Tensor, shift: int) -> torch.Tensor:
 
 
 def _train_epoch(
-    model, optimizer, x, y, order: torch.Tensor, batch_size: int, shift: int = 0
+    model, optimizer, x, y, order: torch.Tensor, batch_size: int, shift: int = 0, p=None
 ) -> float:
-    """One pass in the given order; the mean training loss, read back once at the end."""
+    """One pass in the given order (poses p or None); the mean training loss, read back once
+    at the end."""
     model.train()
     total = torch.zeros((), device=x.device)
     for start in range(0, len(order), batch_size):
         batch = order[start : start + batch_size]
         optimizer.zero_grad(set_to_none=True)
-        loss = F.mse_loss(model(random_shift(x[batch], shift)), y[batch])
+        pose = None if p is None else p[batch]
+        loss = F.mse_loss(model(random_shift(x[batch], shift), pose), y[batch])
         loss.backward()
         optimizer.step()
         total += loss.detach() * len(batch)
     return float(total) / len(order)
 
 
-def _check_data(images, labels, episode_ids) -> tuple[np.ndarray, np.ndarray]:
+def _check_data(images, labels, episode_ids, field="images") -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(images, np.ndarray) or images.dtype != np.uint8 or images.ndim != 4:
         raise ValueError(
-            f"images must be a uint8 array (N, H, W, 3); got {type(images).__name__} "
+            f"{field} must be a uint8 array (N, H, W, 3); got {type(images).__name__} "
             f"{getattr(images, 'dtype', '')} {getattr(images, 'shape', '')}"
         )
     labels = np.asarray(labels, dtype=np.float32)
@@ -306,6 +327,38 @@ def _policy_config(images, train_index, policy_config, init) -> PolicyConfig:
     return PolicyConfig(image_size=(H, W), input_size=(min(64, H), min(64, W)), mean=mean, std=std)
 
 
+def _check_limits(labels, policy_config: PolicyConfig, field: str = "labels") -> None:
+    outside = np.abs(labels) > np.asarray(policy_config.action_limits, dtype=np.float32)
+    if np.any(outside):
+        raise ValueError(
+            f"{np.any(outside, axis=1).sum()} {field} lie outside the action limits "
+            f"{policy_config.action_limits} (largest |label| per axis "
+            f"{np.abs(labels).max(axis=0).tolist()}): the bounded policy cannot fit them"
+        )
+
+
+def _check_val(val, images):
+    """(images, labels float32, poses or None) of an explicit validation set."""
+    if not isinstance(val, tuple | list) or len(val) != 3:
+        raise ValueError("val must be a tuple (images, labels, poses or None)")
+    val_images, val_labels, val_poses = val
+    val_labels, _ = _check_data(val_images, val_labels, np.zeros(len(val_images)), "val images")
+    if val_images.shape[1:] != images.shape[1:]:
+        raise ValueError(f"val images are {val_images.shape[1:]}; the training images "
+                         f"{images.shape[1:]}")  # fmt: skip
+    return val_images, val_labels, val_poses
+
+
+def _new_model(policy_config: PolicyConfig) -> PolicyNet:
+    """A fresh PolicyNet, its conv layers from the pretrained trunk when the config names one."""
+    model = PolicyNet(policy_config)
+    if policy_config.trunk is not None:
+        from dart_trainer.pretrain import load_trunk  # the trunk's cache; imports this module
+
+        load_trunk(policy_config.trunk).load_into(model)
+    return model
+
+
 def fit(
     images: np.ndarray,
     labels: np.ndarray,
@@ -313,27 +366,44 @@ def fit(
     config: TrainConfig | None = None,
     policy_config: PolicyConfig | None = None,
     init: PolicyNet | None = None,
+    *,
+    poses=None,
+    val=None,
 ) -> tuple[PolicyNet, TrainReport]:
     """Fit a PolicyNet to (image, clean label) pairs; returns (model in eval mode, report).
 
     policy_config None: image size from the data, input at most 64x64, normalisation from
     (a subsample of) the training images. init: a PolicyNet to start from (copied, never
     changed); its config is used. Labels must lie within the config's action limits.
+    A config with a `trunk` key (and no init) starts the conv layers from that pretrained
+    trunk; its mean, std, channels and input size must be the trunk's
+    (pretrain.Trunk.policy_config builds such a config).
+    poses: (N, 3) base poses [x, y, theta] aligned with images; required by a pose_input
+    policy, ignored otherwise. val: (images, labels, poses or None), an explicit validation
+    set for early stopping; every training episode is then trained on (config.val_fraction is
+    ignored).
     """
     start_time = time.perf_counter()
     config = TrainConfig() if config is None else config
     labels, episode_ids = _check_data(images, labels, episode_ids)
-    train_episodes, val_episodes = split_episodes(episode_ids, config.val_fraction, config.seed)
-    is_val = np.isin(episode_ids, val_episodes)
-    train_index, val_index = np.flatnonzero(~is_val), np.flatnonzero(is_val)
+    if val is None:
+        train_episodes, val_episodes = split_episodes(episode_ids, config.val_fraction, config.seed)
+        is_val = np.isin(episode_ids, val_episodes)
+        train_index, val_index = np.flatnonzero(~is_val), np.flatnonzero(is_val)
+    else:
+        val_images, val_labels, val_poses = _check_val(val, images)
+        train_episodes, val_episodes = np.unique(episode_ids).tolist(), []
+        train_index = np.arange(len(images))
     policy_config = _policy_config(images, train_index, policy_config, init)
-    outside = np.abs(labels) > np.asarray(policy_config.action_limits, dtype=np.float32)
-    if np.any(outside):
-        raise ValueError(
-            f"{np.any(outside, axis=1).sum()} labels lie outside the action limits "
-            f"{policy_config.action_limits} (largest |label| per axis "
-            f"{np.abs(labels).max(axis=0).tolist()}): the bounded policy cannot fit them"
-        )
+    _check_limits(labels, policy_config)
+    pose_array = check_poses(poses, len(images), policy_config)
+    if val is None:
+        val_images, val_labels = images, labels
+        val_pose_array = pose_array
+    else:
+        _check_limits(val_labels, policy_config, "val labels")
+        val_pose_array = check_poses(val_poses, len(val_images), policy_config, "val poses")
+        val_index = np.arange(len(val_images))
     device = torch.device(config.device)
     report = TrainReport(
         train_episodes=train_episodes,
@@ -343,18 +413,26 @@ def fit(
         device=str(device),
     )
     x_train = preload(images, policy_config, device, train_index)
-    x_val = preload(images, policy_config, device, val_index)
+    x_val = preload(val_images, policy_config, device, val_index)
     y_train = torch.from_numpy(labels[train_index]).to(device)
-    y_val = torch.from_numpy(labels[val_index]).to(device)
+    y_val = torch.from_numpy(val_labels[val_index]).to(device)
+    p_train = p_val = None
+    if pose_array is not None:
+        p_train = torch.from_numpy(pose_array[train_index]).to(device)
+        p_val = torch.from_numpy(val_pose_array[val_index]).to(device)
     report.preload_s = time.perf_counter() - start_time
 
     rng = np.random.default_rng(config.seed)
     progress = tqdm(range(config.epochs), desc="fit", unit="epoch", disable=not config.progress)
     with _deterministic(config.seed), progress:
-        model = PolicyNet(policy_config) if init is None else copy.deepcopy(init)
+        model = _new_model(policy_config) if init is None else copy.deepcopy(init)
         model.to(device)
+        # A frozen trunk takes no gradients at all: backward stops at the head.
+        model.features.requires_grad_(not config.freeze_trunk)
         optimizer = torch.optim.AdamW(
-            model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+            [p for p in model.parameters() if p.requires_grad],
+            lr=config.learning_rate,
+            weight_decay=config.weight_decay,
         )
         best_state, best_loss, since_best = None, math.inf, 0
         for epoch in progress:
@@ -368,13 +446,14 @@ def fit(
                     order,
                     config.batch_size,
                     config.augment_shift,
+                    p_train,
                 )
             )
             if not len(x_val):
                 progress.set_postfix(train=f"{report.train_loss[-1]:.3g}")
                 continue
             model.eval()
-            val_total = _squared_error(model, x_val, y_val, config.eval_batch_size)
+            val_total = _squared_error(model, x_val, y_val, config.eval_batch_size, p_val)
             report.val_loss.append(float(val_total) / y_val.numel())
             progress.set_postfix(
                 train=f"{report.train_loss[-1]:.3g}", val=f"{report.val_loss[-1]:.3g}"
@@ -387,6 +466,7 @@ def fit(
             if config.patience is not None and since_best >= config.patience:
                 report.stopped_early = True
                 break
+    model.features.requires_grad_(True)
     if best_state is not None:
         model.load_state_dict(best_state)
     else:
