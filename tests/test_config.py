@@ -137,7 +137,12 @@ def test_experiment_and_screen_use_the_same_start_seeds():
     starts = [
         set(start_seeds(s, phase, n))
         for s in range(90)
-        for phase, n in (("initial", 1000), ("more", 9000), ("eval", profile.evaluations))
+        for phase, n in (
+            ("initial", 1000),
+            ("more", 7000),
+            ("val", 2000),
+            ("eval", profile.evaluations),
+        )
     ]
     assert sum(map(len, starts)) == len(set().union(*starts))
 

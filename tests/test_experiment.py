@@ -44,6 +44,18 @@ def test_debug_experiment_writes_the_report(tmp_path):
     assert [len(t) for t in trained_on] == [4, 5]  # 3 initial + the demonstrations so far
     assert trained_on[1][-1] == "dagger_s0/episode_0001"
     assert not list((out / "ckpt").glob("dagger_b_s0_trainer"))  # DAgger-B: round 1 only
+    # Every fit trains on all its demonstrations and stops early on the validation session.
+    for path in rounds:
+        assert json.loads(path.read_text())["validated_on"] == ["val_s0/episode_0000"]
+    round1 = json.loads((out / "ckpt" / "round1_s0" / "round.json").read_text())
+    assert (len(round1["trained_on"]), len(round1["heldout"])) == (2, 1)  # 3 initial
+    assert round1["validated_on"] == ["val_s0/episode_0000"]
+    assert [(r["trained_on"], r["validated_on"]) for r in results] == [(5, 1)] * 6
+    # What the noise realised after the clip, beside what it meant.
+    assert results[0]["sigma_realised"] == pytest.approx([0.0] * 9, abs=1e-12)  # BC: none
+    assert results[0]["realised_fraction"] is None
+    for r in results[1:4]:
+        assert 0 < r["realised_fraction"] < 2, r
     # DART's noise is the relative alpha times the first round's estimate.
     dart3, dart6 = results[1], results[2]
     assert dart6["sigma"] == pytest.approx([2 * v for v in dart3["sigma"]])
@@ -65,6 +77,7 @@ def test_debug_experiment_writes_the_report(tmp_path):
     report = (out / "report.md").read_text()
     for method in METHODS:
         assert f"| {method} | 5 | " in report
+    assert "| BC | 0.000, 0.000, 0.000 | 0.000, 0.000, 0.000 | - |" in report
     for plot in ("success.png", "covariate_shift.png", "sigma.png"):
         assert (out / plot).stat().st_size > 5000
 

@@ -25,6 +25,7 @@ setup(
     entry_points={
         "console_scripts": [
             "collect = dart_bringup.collect:main",
+            "evaluate = dart_bringup.evaluate:main",
             "experiment = dart_bringup.experiment:main",
             "report = dart_bringup.report:main",
             "screen = dart_bringup.screen:main",

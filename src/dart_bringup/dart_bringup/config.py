@@ -7,8 +7,9 @@ executes), typed and validated, loaded from the YAML files shipped in `dart_brin
     start_seeds(seed, "eval", 8)                           # the sim seeds of a phase
 
 One seed scheme serves the graph experiment and the in-process screen: experiment seed s
-starts its phases at 10000 s + {initial 0, more 1000, eval 900000}, so demonstrations, the
-methods' demonstrations and the evaluation never share a start. Bad input raises ConfigError
+starts its phases at 10000 s + {initial 0, more 1000, val 8000, eval 900000}, so the clean
+demonstrations, the methods' demonstrations, the validation demonstrations (early stopping
+only, never trained on) and the evaluation never share a start. Bad input raises ConfigError
 naming the field (and the file) and the expected value.
 """
 
@@ -37,7 +38,7 @@ __all__ = [
 # install points back at the source tree), so `ros2 run` and a source checkout agree.
 CONFIG_DIR = Path(str(files("dart_bringup") / "config"))
 SEED_STRIDE = 10_000  # start seeds of experiment seed s lie in [10000 s, ...)
-PHASES = {"initial": 0, "more": 1000, "eval": 900_000}  # first start seed of a phase
+PHASES = {"initial": 0, "more": 1000, "val": 8000, "eval": 900_000}  # first seed of a phase
 MAX_SEED = 89  # above it, seed s + 90's demonstrations would reuse seed s's evaluation starts
 MODES = ("none", "gaussian", "isotropic", "dagger")  # injector modes the protocol uses
 RETRAIN = ("every", "rounds")
@@ -48,7 +49,7 @@ class ConfigError(ValueError):
 
 
 def seeds_of(seed: int, phase: str) -> int:
-    """First start seed of `phase` (initial, more, eval) of experiment seed `seed`."""
+    """First start seed of `phase` (initial, more, val, eval) of experiment seed `seed`."""
     if phase not in PHASES:
         raise ConfigError(f"phase must be one of {list(PHASES)}; got {phase!r}")
     return SEED_STRIDE * seed + PHASES[phase]
@@ -93,6 +94,7 @@ def _build(kind: str, cls, data, source: str):
 
 
 SUPERVISORS = ("algorithmic", "simulated")  # teleop sources that need no person
+EVALUATIONS = ("inprocess", "graph")
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,17 @@ class Profile:
     seeds: tuple  # experiment seeds, each a full repetition (0..89)
     epochs: int  # most training epochs of each fit
     horizon: int = 120  # steps (12 s): the expert takes 43 on average, p95 57 (hsr_sim_report)
+    # Extra clean demonstrations per seed, shared by every method and never trained on: every
+    # fit stops early on them. 0: no early stopping (every epoch, the last one kept).
+    demos_val: int = 0
+    # Where the final policies are evaluated: "inprocess" (dart_bringup.evaluate: the graph's
+    # world and policy code in one process, the same outcomes) or "graph" (through the nodes).
+    evaluation: str = "graph"
+    # The learner (dart_trainer.offline.learner_config): conv layers from scratch (""), from
+    # the pretrained trunk ("default": built once, ~3 min on one core, then cached; or a trunk
+    # cache key), and whether the head also sees the base pose. Shared by every method.
+    trunk: str = ""
+    pose_input: bool = False
     methods: tuple = ("bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b")  # METHODS ids
     # Who demonstrates: the sim's expert, or the simulated human (hsr_sim.human; the paper's
     # supervisors were people) with `supervisor_params` (reaction_delay, update_rate, ...).
@@ -114,7 +127,8 @@ class Profile:
     def __post_init__(self):
         # 2 at least: the first fit holds one out to estimate Sigma_hat on.
         _int("demos_initial", self.demos_initial, 2, PHASES["more"])
-        _int("demos_more", self.demos_more, 1, SEED_STRIDE - PHASES["more"])
+        _int("demos_more", self.demos_more, 1, PHASES["val"] - PHASES["more"])
+        _int("demos_val", self.demos_val, 0, SEED_STRIDE - PHASES["val"])
         _int("evaluations", self.evaluations, 1, SEED_STRIDE)
         _int("epochs", self.epochs, 1)
         _int("horizon", self.horizon, 1, 100_000)  # the sim's own bound
@@ -127,6 +141,15 @@ class Profile:
             object.__setattr__(self, name, tuple(value))
         for seed in self.seeds:
             _int("seeds entry", seed, 0, MAX_SEED)
+        if self.evaluation not in EVALUATIONS:
+            raise ConfigError(f"evaluation must be one of {list(EVALUATIONS)}; got "
+                              f"{self.evaluation!r}")  # fmt: skip
+        if not isinstance(self.trunk, str) or not re.fullmatch(r"|default|[0-9a-f]{16}",
+                                                               self.trunk):  # fmt: skip
+            raise ConfigError(f"trunk must be '' (none), 'default' or a trunk's 16-hex cache "
+                              f"key; got {self.trunk!r}")  # fmt: skip
+        if not isinstance(self.pose_input, bool):
+            raise ConfigError(f"pose_input must be true or false; got {self.pose_input!r}")
         if self.supervisor not in SUPERVISORS:
             raise ConfigError(f"supervisor must be one of {list(SUPERVISORS)} (the experiment "
                               f"runs in lockstep, without a person); got "

@@ -1,11 +1,13 @@
 """The paper's grasping-in-clutter protocol (Sec. 5.2), end to end in simulation: `make run`.
 
-For each seed: N0 demonstrations without noise (shared by all methods, as in the paper), a fit
-on ~80% of them and Sigma_hat on the held-out rest; then per method N1 more demonstrations
-through the same graph, differing only in the injector's mode, a fit on all N0 + N1, and an
-evaluation where the policy alone drives the sim from start seeds disjoint from every
-training seed. The methods (config/methods.yaml): BC (no noise), DART alpha=3 and alpha=6
-(relative: 3 and 6 times Sigma_hat_1), isotropic (DART alpha=3's trace, no shape), DAgger
+For each seed: N0 demonstrations without noise (shared by all methods, as in the paper) and
+`demos_val` more for early stopping only (never trained on); a fit on ~80% of the N0 and
+Sigma_hat on the held-out rest; then per method N1 more demonstrations through the same graph,
+differing only in the injector's mode, a fit on all N0 + N1, and an evaluation where the
+policy alone drives the sim from start seeds disjoint from every training seed. Each method's
+row reports the covariance its demonstrations realised (executed - label, after the clip)
+beside the one it intended. The methods (config/methods.yaml): BC (no noise), DART alpha=3 and
+alpha=6 (relative: 3 and 6 times Sigma_hat_1), isotropic (DART alpha=3's trace, no shape), DAgger
 (beta=0.5, retrained by the trainer node after every demonstration) and DAgger-B (beta=0.5,
 the round-1 policy throughout).
 
@@ -27,6 +29,7 @@ import numpy as np
 
 from dart_bringup.config import METHODS, ConfigError, Method, Profile, load_profile, seeds_of
 from dart_bringup.driver import Driver, run_graph
+from dart_bringup.evaluate import evaluate_checkpoint
 from dart_bringup.graphs import (
     STOP_FIRST,
     SessionSpec,
@@ -99,12 +102,50 @@ class Experiment:
         return read_manifest(session.dir), time.monotonic() - start
 
     def fit(self, sessions, out: Path, heldout: float, seed: int, **kwargs) -> RoundResult:
-        config = TrainConfig(epochs=self.profile.epochs, seed=seed, progress=False)
+        """A round on `sessions`, stopping early on the seed's validation demonstrations (none:
+        every epoch, on every fitted episode)."""
+        config = TrainConfig(epochs=self.profile.epochs, seed=seed, progress=False,
+                             val_fraction=0.0)  # fmt: skip
         return train_round(
-            [s.dir for s in sessions], out, heldout_fraction=heldout, train_config=config, **kwargs
+            [s.dir for s in sessions], out, heldout_fraction=heldout, train_config=config,
+            val_sessions=self.val_sessions(seed), trunk=self.profile.trunk,
+            pose_input=self.profile.pose_input, **kwargs,
+        )  # fmt: skip
+
+    def val_sessions(self, seed: int) -> list[Path]:
+        return [self.session(f"val_s{seed}").dir] if self.profile.demos_val else []
+
+    def collect_clean(self, name: str, seed: int, phase: str, episodes: int):
+        """`episodes` demonstrations without noise from the phase's starts: (manifest, s)."""
+        session = self.session(name)
+        specs = collection_graph(
+            session,
+            seed=seeds_of(seed, phase),
+            horizon=self.profile.horizon,
+            injector={"mode": "none", "sigma": ZERO_SIGMA},
+            **self.supervisor(seeds_of(seed, phase)),
         )
+        return self.run_phase(session, specs, episodes)
 
     def evaluate(self, method: Method, checkpoint: str, seed: int) -> dict:
+        """The policy alone from the seed's evaluation starts: in one process (the same world
+        and policy code, the same outcomes: tests/test_evaluate.py) or through the graph."""
+        if self.profile.evaluation == "graph":
+            return self.evaluate_graph(method, checkpoint, seed)
+        start = time.monotonic()
+        first = seeds_of(seed, "eval")
+        result = evaluate_checkpoint(
+            checkpoint, range(first, first + self.profile.evaluations), horizon=self.profile.horizon
+        )
+        return {
+            "successes": result.successes,
+            "trials": result.trials,
+            "robot_loss": result.robot_loss,
+            "wall_s": time.monotonic() - start,
+            "eval_starts": result.starts,
+        }
+
+    def evaluate_graph(self, method: Method, checkpoint: str, seed: int) -> dict:
         session = self.session(f"eval_{method.id}_s{seed}")
         specs = evaluation_graph(
             session,
@@ -126,20 +167,19 @@ class Experiment:
             "trials": len(manifest.episodes),
             "robot_loss": float(np.mean((data.executed - data.labels) ** 2)),  # as the fit's MSE
             "wall_s": wall_s,
+            "eval_starts": [
+                {"seed": e.seed, "success": e.success, "steps": e.steps} for e in manifest.episodes
+            ],
         }
 
     def run_seed(self, seed: int) -> None:
         p = self.profile
         initial = self.session(f"initial_s{seed}")
         self.log(f"[seed {seed}] {p.demos_initial} demonstrations without noise")
-        specs = collection_graph(
-            initial,
-            seed=seeds_of(seed, "initial"),
-            horizon=p.horizon,
-            injector={"mode": "none", "sigma": ZERO_SIGMA},
-            **self.supervisor(seeds_of(seed, "initial")),
-        )
-        m0, wall0 = self.run_phase(initial, specs, p.demos_initial)
+        m0, wall0 = self.collect_clean(initial.name, seed, "initial", p.demos_initial)
+        if p.demos_val:
+            self.log(f"[seed {seed}] {p.demos_val} validation demonstrations (early stopping)")
+            wall0 += self.collect_clean(f"val_s{seed}", seed, "val", p.demos_val)[1]
         round1 = self.fit([initial], self.out / "ckpt" / f"round1_s{seed}", 0.2, seed)
         sigma_hat = np.asarray(round1.sigma_hat)
         self.log(f"[seed {seed}] Sigma_hat_1 diag {np.diag(sigma_hat).round(6).tolist()}")
@@ -149,6 +189,9 @@ class Experiment:
             row = self.run_method(method, seed, initial, round1)
             row["demos"] += len(m0.episodes)
             row["collect_wall_s"] += wall0
+            # What every method's row shares: the clean phases and the first fit.
+            row["shared_collect_wall_s"] = wall0
+            row["shared_train_wall_s"] = round1.train_wall_s
             self.results.append(row)
             self.log(f"[seed {seed}] {method.label}: {row['successes']}/{row['trials']} "
                      f"successes on held-out starts")  # fmt: skip
@@ -165,9 +208,14 @@ class Experiment:
                 "sessions": [str(initial.dir), str(session.dir)],
                 "out_dir": str(self.out / "ckpt" / f"{session.name}_trainer"),
                 "heldout_fraction": 0.0,
+                "val_fraction": 0.0,  # as every fit of the protocol: validation demos only
+                "trunk": self.profile.trunk,
+                "pose_input": self.profile.pose_input,
                 "epochs": self.profile.epochs,
                 "seed": seed,  # rounds only on dart/trainer/train (no train_after)
             }
+            if self.val_sessions(seed):
+                trainer["val_sessions"] = [str(v) for v in self.val_sessions(seed)]
             extra = dagger_nodes(round1.checkpoint, trainer)
             after = self._retrain_after(session, train_wall)
         elif method.needs_policy:  # DAgger-B: the round-1 policy throughout
@@ -186,6 +234,7 @@ class Experiment:
             sigma_history=[np.reshape(sigma, (3, 3))],
         )
         train_wall.append(final.train_wall_s)
+        realised = realised_covariance(session.dir)
         return {
             "method": method.label,
             "method_id": method.id,
@@ -202,6 +251,14 @@ class Experiment:
             "collect_wall_s": wall1,
             "sigma_hat": round1.sigma_hat,
             "sigma": sigma,
+            "sigma_realised": realised.ravel().tolist(),
+            "realised_fraction": (
+                float(np.trace(realised) / np.trace(np.reshape(sigma, (3, 3))))
+                if np.trace(np.reshape(sigma, (3, 3))) > 0
+                else None
+            ),
+            "trained_on": len(final.trained_on),
+            "validated_on": len(final.validated_on),
         }
 
     @staticmethod
@@ -216,6 +273,15 @@ class Experiment:
             train_wall.append(round_json["train_wall_s"])
 
         return after
+
+
+def realised_covariance(session_dir: Path) -> np.ndarray:
+    """E[(u - pi*)(u - pi*)^T] over a session's frames: the noise its demonstrations really
+    had after the clip (DAgger: the robot's deviations from the labels)."""
+    data = load_session(session_dir)
+    rows = np.all(np.isfinite(data.executed), axis=1) & np.all(np.isfinite(data.labels), axis=1)
+    deviation = (data.executed - data.labels)[rows].astype(float)
+    return deviation.T @ deviation / max(1, len(deviation))
 
 
 def results_json(name: str, profile: Profile, results: list) -> dict:

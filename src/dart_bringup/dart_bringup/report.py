@@ -114,6 +114,34 @@ def _plots(out: Path, rows: list, results: list) -> list[str]:
     return files
 
 
+def _noise_table(results: list) -> list[str]:
+    """Intended against realised noise per method (mean over seeds): the injector clips to the
+    actuator limits, so the realised covariance can fall short of what alpha says."""
+    if not all("sigma_realised" in r for r in results):
+        return []  # results of an older version: not recorded
+    lines = [
+        "",
+        "Noise in the methods' demonstrations, intended (alpha Sigma_hat_1) against realised "
+        "(executed - label after the clip; DAgger: the robot's deviations), mean over seeds:",
+        "",
+        "| method | intended std vx, vy, wz | realised std vx, vy, wz | realised / intended "
+        "trace |",
+        "|---|---|---|---|",
+    ]
+    for method in dict.fromkeys(r["method"] for r in results):
+        mine = [r for r in results if r["method"] == method]
+        intended = np.mean([np.reshape(r["sigma"], (3, 3)) for r in mine], axis=0)
+        realised = np.mean([np.reshape(r["sigma_realised"], (3, 3)) for r in mine], axis=0)
+        fractions = [r["realised_fraction"] for r in mine if r["realised_fraction"] is not None]
+
+        def std(m):
+            return ", ".join(f"{v:.3f}" for v in np.sqrt(np.diag(m)))
+
+        fraction = f"{np.mean(fractions):.0%}" if fractions else "-"
+        lines.append(f"| {method} | {std(intended)} | {std(realised)} | {fraction} |")
+    return lines
+
+
 def _supervisor(profile) -> str:
     params = getattr(profile, "supervisor_params", {})
     text = getattr(profile, "supervisor", "algorithmic")
@@ -129,7 +157,9 @@ def write_report(
         f"# DART vs BC vs DAgger: grasping in clutter in simulation ({profile_name} profile)",
         "",
         f"{profile.demos_initial} demonstrations without noise, then {profile.demos_more} with "
-        f"each method's noise; the policy trained on all of them is evaluated on "
+        f"each method's noise; the policy trained on all of them (early stopping on "
+        f"{getattr(profile, 'demos_val', 0)} more clean demonstrations, never trained on) is "
+        f"evaluated on "
         f"{profile.evaluations} start seeds disjoint from every training seed, for "
         f"{len(profile.seeds)} seed(s) ({', '.join(map(str, profile.seeds))}); "
         f"{profile.epochs} epochs at most; supervisor: "
@@ -158,6 +188,8 @@ def write_report(
         "policies of different seeds (training runs) differ, which the per-seed column shows."
         if seeds
         else "The interval is over the evaluation starts of one training run.",
+        "",
+        *_noise_table(results),
         "",
         "The paper (Laskey et al. 2017, Sec. 5.2, human supervisors on the real HSR, 20 "
         "evaluations): BC 49%, DART (alpha=3) 79%, DART (alpha=6) 72%.",

@@ -2,9 +2,12 @@
 
 The same cores as the experiment (the env, the expert, the injector's noise models, the
 trainer, the DART estimate), the same profiles, methods and start seeds
-(dart_bringup.config), in a plain loop: N0 clean demonstrations, a fit on ~80% of them,
-Sigma_hat_1 on the rest, N1 more with each method's noise, a fit on all, evaluation from
-held-out start seeds. About 2 minutes per seed at the paper's size, against ~15 through the
+(dart_bringup.config), in a plain loop: N0 clean demonstrations and `demos_val` for early
+stopping, a fit on ~80% of the N0, Sigma_hat_1 on the rest, N1 more with each method's noise,
+a fit on all N0 + N1, evaluation from held-out start seeds. The supervisor is the profile's:
+the expert, or the simulated human watching it (`supervisor: simulated`, PersonModel with the
+graph's seeding). Each method reports the noise its demonstrations realised after the clip
+beside the one it intended. About 2 minutes per seed at the paper's size, against ~15 through the
 graph: use it to choose settings, then confirm with `experiment --profile paper`. DAgger
 needs the policy in the loop and stays with the experiment.
 
@@ -14,50 +17,97 @@ needs the policy in the loop and stays with the experiment.
 import argparse
 import json
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-from dart_bringup.config import METHODS, ConfigError, Method, load_profile, start_seeds
+from dart_bringup.config import (
+    METHODS,
+    ConfigError,
+    Method,
+    load_profile,
+    seeds_of,
+    start_seeds,
+)
+from dart_bringup.evaluate import evaluate_model
 from dart_teleop.noise import NoiseConfig, make_noise_model
 from dart_trainer.dart_math import estimate_sigma
+from dart_trainer.offline import learner_config
 from dart_trainer.stats import wilson_interval
 from dart_trainer.training import TrainConfig, fit, predict, split_episodes
 from hsr_sim.env import HsrClutterEnv
 from hsr_sim.expert import Expert
+from hsr_sim.human import PersonModel
 
 IN_PROCESS = [m.id for m in METHODS if not m.needs_policy]
 
 
-def collect(env, expert, seeds, noise, rng):
-    """Images, clean labels, episode index and supervisor successes of noisy demos."""
-    images, labels, episodes, successes = [], [], [], 0
+@dataclass
+class Demos:
+    """Demonstrations as the recorder would keep them: per frame the image, the clean label,
+    the executed command, the episode index and the base pose; and the supervisor's
+    successes."""
+
+    images: np.ndarray
+    labels: np.ndarray
+    executed: np.ndarray
+    episodes: np.ndarray
+    poses: np.ndarray
+    successes: int
+
+
+def collect(env, supervisor, seeds, noise, rng) -> Demos:
+    """Demonstrations from `seeds`, executing `noise(label, rng)` instead of each label."""
+    images, labels, executed, episodes, poses, successes = [], [], [], [], [], 0
     for k, seed in enumerate(seeds):
         observation = env.reset(seed)
+        supervisor.reset()
         while True:
-            label = expert.act(observation.base_pose, observation.object_poses)
+            label = supervisor(observation)
             images.append(observation.image.copy())
             labels.append(label)
             episodes.append(k)
-            observation, info = env.step(noise(label, rng))
+            poses.append(observation.base_pose.copy())
+            executed.append(noise(label, rng))
+            observation, info = env.step(executed[-1])
             if info["done"]:
                 successes += info["success"]
                 break
-    return np.stack(images), np.array(labels), np.array(episodes), successes
+    return Demos(np.stack(images), np.array(labels), np.array(executed), np.array(episodes),
+                 np.array(poses), successes)  # fmt: skip
 
 
-def evaluate(env, expert, model, seeds) -> tuple[int, float]:
-    """(successes, mean squared error against the expert on the policy's own states)."""
-    successes, errors = 0, []
-    for seed in seeds:
-        observation = env.reset(seed)
-        while True:
-            action = predict(model, observation.image[None])[0]
-            errors.append(action - expert.act(observation.base_pose, observation.object_poses))
-            observation, info = env.step(action)
-            if info["done"]:
-                successes += info["success"]
-                break
-    return successes, float(np.mean(np.square(errors)))
+class Supervisor:
+    """The protocol's supervisor in one process: the expert, or the simulated human
+    (hsr_sim.human.PersonModel) watching it, with the graph's parameters and seeding (one
+    person per phase, seeded with the phase's first start seed, reset every episode)."""
+
+    def __init__(self, profile, limits, human_seed: int):
+        self.expert, self.limits = Expert(limits=limits), np.asarray(limits, dtype=float)
+        self.person = None
+        if profile.supervisor == "simulated":
+            params = {k: v for k, v in profile.supervisor_params.items() if k in PERSON_PARAMS}
+            self.person = PersonModel(**params, seed=human_seed)
+
+    def reset(self) -> None:
+        if self.person is not None:
+            self.person.reset()
+
+    def __call__(self, observation) -> np.ndarray:
+        label = self.expert.act(observation.base_pose, observation.object_poses)
+        if self.person is None:
+            return label
+        # As the teleop's HumanSource: the person's command, clipped to the limits.
+        return np.clip(self.person.observe(observation.time, label), -self.limits, self.limits)
+
+
+PERSON_PARAMS = ("reaction_delay", "update_rate", "imprecision")
+
+
+def realised(labels, executed) -> np.ndarray:
+    """E[(u - pi*)(u - pi*)^T]: the noise the demonstrations had after the clip."""
+    deviation = np.asarray(executed, dtype=float) - np.asarray(labels, dtype=float)
+    return deviation.T @ deviation / max(1, len(deviation))
 
 
 def noise_for(method: Method, sigma_hat: np.ndarray):
@@ -80,6 +130,7 @@ def screen_seed(args, profile, methods: list[Method], seed: int) -> dict:
     starts = {
         "initial": start_seeds(seed, "initial", profile.demos_initial),
         "more": start_seeds(seed, "more", profile.demos_more),
+        "val": start_seeds(seed, "val", profile.demos_val),
         "eval": start_seeds(seed, "eval", profile.evaluations),
     }
     config = TrainConfig(
@@ -87,7 +138,7 @@ def screen_seed(args, profile, methods: list[Method], seed: int) -> dict:
         seed=seed,
         progress=False,
         patience=args.patience or None,
-        val_fraction=args.val_fraction,
+        val_fraction=0.0,  # early stopping on the validation demonstrations (demos_val) only
         augment_shift=args.augment_shift,
     )
     with HsrClutterEnv(
@@ -97,33 +148,55 @@ def screen_seed(args, profile, methods: list[Method], seed: int) -> dict:
         control_rate_hz=args.rate,
         physics_substeps=max(1, round(200 / args.rate)),  # the physics step stays 5 ms
     ) as env:
-        expert = Expert(limits=env.action_limits)
+
+        def supervisor(phase):
+            return Supervisor(profile, env.action_limits, seeds_of(seed, phase))
+
         clean = make_noise_model(NoiseConfig(mode="none"))
-        i0, l0, e0, _ = collect(env, expert, starts["initial"], clean, np.random.default_rng(seed))
-        fit_ids, heldout = split_episodes(np.unique(e0), 0.2, seed + 1)
-        mask = np.isin(e0, fit_ids)
-        model, _ = fit(i0[mask], l0[mask], e0[mask], config)
-        sigma_hat = estimate_sigma([(predict(model, i0[e0 == k]), l0[e0 == k]) for k in heldout])
-        out = {"seed": seed, "sigma_hat_std": np.sqrt(np.diag(sigma_hat)).tolist(), "methods": {}}
+        rng = np.random.default_rng(seed)
+        d0 = collect(env, supervisor("initial"), starts["initial"], clean, rng)
+        val = None
+        if profile.demos_val:  # early stopping only, as the experiment's val session
+            dv = collect(env, supervisor("val"), starts["val"], clean, rng)
+            val = (dv.images, dv.labels, dv.poses)
+        fit_ids, heldout = split_episodes(np.unique(d0.episodes), 0.2, seed + 1)
+        mask = np.isin(d0.episodes, fit_ids)
+        learner = learner_config(profile.trunk, profile.pose_input, d0.images[mask])
+        model, _ = fit(d0.images[mask], d0.labels[mask], d0.episodes[mask], config, learner,
+                       poses=d0.poses[mask], val=val)  # fmt: skip
+        sigma_hat = estimate_sigma([
+            (predict(model, d0.images[rows], poses=d0.poses[rows]), d0.labels[rows])
+            for rows in (d0.episodes == k for k in heldout)
+        ])  # fmt: skip
+        out = {"seed": seed, "sigma_hat": sigma_hat.tolist(), "methods": {}}
         print(f"[seed {seed}] Sigma_hat_1 std {np.sqrt(np.diag(sigma_hat)).round(3).tolist()}")
         for method in methods:
-            i1, l1, e1, supervised = collect(
+            d1 = collect(
                 env,
-                expert,
+                supervisor("more"),
                 starts["more"],
                 noise_for(method, sigma_hat),
                 np.random.default_rng([seed, 7]),
             )
+            images = np.concatenate([d0.images, d1.images])
             model, report = fit(
-                np.concatenate([i0, i1]),
-                np.concatenate([l0, l1]),
-                np.concatenate([e0, e1 + profile.demos_initial]),
+                images,
+                np.concatenate([d0.labels, d1.labels]),
+                np.concatenate([d0.episodes, d1.episodes + profile.demos_initial]),
                 config,
+                learner_config(profile.trunk, profile.pose_input, images),
+                poses=np.concatenate([d0.poses, d1.poses]),
+                val=val,
             )
-            successes, robot_loss = evaluate(env, expert, model, starts["eval"])
+            evaluation = evaluate_model(model, starts["eval"], env=env)
+            successes, robot_loss = evaluation.successes, evaluation.robot_loss
             # As the experiment: the validation loss, or the training loss without validation.
             sup_loss = report.best_val_loss
             sup_loss = report.train_loss[report.best_epoch] if sup_loss is None else sup_loss
+            intended = np.reshape(method.sigma(sigma_hat), (3, 3))
+            noise = realised(d1.labels, d1.executed)
+            fraction = np.trace(noise) / np.trace(intended) if np.trace(intended) > 0 else None
+            supervised = d1.successes
             out["methods"][method.id] = {
                 "successes": successes,
                 "supervisor_successes": supervised,
@@ -131,11 +204,16 @@ def screen_seed(args, profile, methods: list[Method], seed: int) -> dict:
                 "robot_loss": robot_loss,
                 "best_epoch": report.best_epoch,
                 "epochs_run": report.epochs_run,
+                "sigma": intended.tolist(),
+                "sigma_realised": noise.tolist(),
+                "realised_fraction": fraction,
+                "eval_starts": evaluation.starts,
             }
+            realised_text = "" if fraction is None else f", noise realised {fraction:.0%}"
             print(f"[seed {seed}] {method.label}: {successes}/{profile.evaluations}, "
                   f"supervisor {supervised}/{profile.demos_more}, loss sup. {sup_loss:.4f} / "
                   f"robot {robot_loss:.4f}, best epoch {report.best_epoch + 1} of "
-                  f"{report.epochs_run}", flush=True)  # fmt: skip
+                  f"{report.epochs_run}{realised_text}", flush=True)  # fmt: skip
     return out
 
 
@@ -147,6 +225,9 @@ OVERRIDES = {
     "evaluations": "evaluations",
     "epochs": "epochs",
     "horizon": "horizon",
+    "val": "demos_val",
+    "trunk": "trunk",
+    "pose_input": "pose_input",
 }
 
 
@@ -166,8 +247,11 @@ def parser() -> argparse.ArgumentParser:
     add("--epochs", type=int, help="most training epochs (default: the profile's)")
     add("--horizon", type=int, help="steps per episode (default: the profile's)")
     add("--patience", type=int, default=5, help="early stopping, epochs; 0: none")
-    add("--val-fraction", type=float, default=0.2,
-        help="validation episodes; 0: keep the last epoch")  # fmt: skip
+    add("--val", type=int, help="validation demonstrations, early stopping only (default: "
+        "the profile's demos_val; 0: none, every epoch)")  # fmt: skip
+    add("--trunk", help="'default' or a cache key: the conv layers from a pretrained trunk "
+        "(default: the profile's trunk)")  # fmt: skip
+    add("--pose-input", action="store_const", const=True, help="the head sees the base pose")
     add("--augment-shift", type=int, default=0, help="random shift, pixels")
     add("--rate", type=float, default=10.0, help="control rate, Hz")
     add("--image-size", type=int, default=128, help="camera image height and width, pixels")
@@ -182,9 +266,9 @@ def main(argv=None) -> int:
     try:  # refuse a bad setting before any episode is run
         profile = load_profile(args.profile, args.config).override(overrides, source="flags")
         methods = screen_methods(args.methods)
-        if profile.supervisor != "algorithmic":
-            raise ConfigError(f"supervisor {profile.supervisor!r}: the screen runs the "
-                              "algorithmic expert only; run the graph experiment")  # fmt: skip
+        if unknown := sorted(set(profile.supervisor_params) - set(PERSON_PARAMS)):
+            raise ConfigError(f"supervisor_params {unknown}: the screen's simulated human "
+                              f"takes {list(PERSON_PARAMS)}")  # fmt: skip
     except ConfigError as err:
         parser_.error(str(err))
     start = time.monotonic()

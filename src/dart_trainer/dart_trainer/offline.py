@@ -6,13 +6,18 @@ the episodes (by episode); Sigma_hat comes from the policy's errors on the held-
 either absolute (`Sigma_alpha = alpha / (T tr Sigma_hat) Sigma_hat`) or relative, the paper's
 "alpha = 3": a multiple of `T tr Sigma_hat_1`, the first round's estimate.
 
+Early stopping: on `val_sessions`, demonstrations kept apart for it (never trained on, never
+used for Sigma), so that the policy trains on every fitted episode; without them, on a
+`val_fraction` of the fitted episodes (TrainConfig), as before.
+
     ros2 run dart_trainer train --sessions data/demo --out runs/round1 --alpha 3
+    ros2 run dart_trainer train --sessions data/demo --val-sessions data/val --out runs/r1
 """
 
 import argparse
 import json
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,15 +25,17 @@ import numpy as np
 from dart_trainer.checkpoint import save_checkpoint
 from dart_trainer.dart_math import estimate_sigma, relative_alpha, scale_sigma
 from dart_trainer.dataset import DatasetError, load_session
-from dart_trainer.training import TrainConfig, fit, predict, split_episodes
+from dart_trainer.policy_net import PolicyConfig
+from dart_trainer.training import TrainConfig, _policy_config, fit, predict, split_episodes
 
-__all__ = ["RoundResult", "train_round"]
+__all__ = ["RoundResult", "learner_config", "train_round"]
 
 
 @dataclass(frozen=True)
 class RoundResult:
     checkpoint: str
     trained_on: list  # "session/episode_NNNN" of the episodes the policy was fit on
+    validated_on: list  # the episodes early stopping watched (val_sessions, or a split)
     heldout: list  # the episodes Sigma was estimated on
     sigma_hat: list  # 3x3, the estimate
     sigma: list  # 3x3, scaled to alpha: the noise for the next demonstrations
@@ -38,6 +45,25 @@ class RoundResult:
     train_loss: float
     val_loss: float | None
     train_wall_s: float
+
+
+def learner_config(trunk: str, pose_input: bool, images) -> PolicyConfig | None:
+    """The PolicyConfig of a learner choice; None: fit's default (from scratch, no pose).
+
+    trunk "" learns the conv layers from scratch; "default" starts them from the default
+    TrunkConfig's pretrained trunk (dart_trainer.pretrain: built once, about 3 minutes on one
+    core, then cached); any other value is a trunk's cache key. pose_input feeds the base pose
+    to the head. `images` (the fitted ones) give the default normalisation without a trunk.
+    """
+    if trunk:
+        from dart_trainer.pretrain import cached_trunk, load_trunk
+
+        loaded = cached_trunk() if trunk == "default" else load_trunk(trunk)
+        return loaded.policy_config(pose_input=pose_input)
+    if not pose_input:
+        return None
+    default = _policy_config(images, np.arange(len(images)), None, None)
+    return replace(default, pose_input=True)
 
 
 def _names(report, indices) -> list[str]:
@@ -56,15 +82,24 @@ def train_round(
     label_offset: int = 0,
     sigma_history=(),
     overwrite: bool = False,
+    val_sessions=(),
+    trunk: str = "",
+    pose_input: bool = False,
 ) -> RoundResult:
     """Fit on the non-held-out episodes of `sessions`, estimate and scale Sigma on the rest.
 
     With `relative`, alpha is a multiple of T tr(sigma_reference), the first round's
     Sigma_hat; without a reference this round's estimate is the first. `heldout_fraction` 0
-    fits on everything and estimates nothing (the final policy of the protocol).
+    fits on everything and estimates nothing (the final policy of the protocol). With
+    `val_sessions`, the fit stops early on their episodes and trains on every fitted one.
+    `trunk` and `pose_input` choose the learner (learner_config).
     """
     config = train_config or TrainConfig(progress=False)
     data = load_session(sessions, label_offset=label_offset)
+    val = load_session(val_sessions, label_offset=label_offset) if val_sessions else None
+    if val is not None and not len(val):
+        raise ValueError(f"val_sessions {[str(v) for v in val_sessions]} hold no (image, label) "
+                         f"pair: {val.report.summary()}")  # fmt: skip
     ids = np.unique(data.episode)
     if heldout_fraction > 0:
         fit_ids, heldout_ids = split_episodes(ids, heldout_fraction, config.seed + 1)
@@ -76,7 +111,22 @@ def train_round(
     else:
         fit_ids, heldout_ids = list(ids), []
     mask = np.isin(data.episode, fit_ids)
-    model, report = fit(data.images[mask], data.labels[mask], data.episode[mask], config)
+    policy_config = learner_config(trunk, pose_input, data.images[mask])
+    if val is None:
+        model, report = fit(data.images[mask], data.labels[mask], data.episode[mask], config,
+                            policy_config, poses=data.poses[mask])  # fmt: skip
+        validated = _names(data.report, report.val_episodes)
+    else:
+        model, report = fit(
+            data.images[mask],
+            data.labels[mask],
+            data.episode[mask],
+            replace(config, val_fraction=0.0),
+            policy_config,
+            poses=data.poses[mask],
+            val=(val.images, val.labels, val.poses),
+        )
+        validated = _names(val.report, np.unique(val.episode))
 
     sigma_hat = sigma = None
     horizon = heldout_mse = 0.0
@@ -85,7 +135,7 @@ def train_round(
         pairs, errors = [], []
         for k in heldout_ids:
             rows = data.episode == k
-            predicted = predict(model, data.images[rows])
+            predicted = predict(model, data.images[rows], poses=data.poses[rows])
             pairs.append((predicted, data.labels[rows]))
             errors.append(predicted - data.labels[rows])
         sigma_hat = estimate_sigma(pairs)
@@ -107,6 +157,7 @@ def train_round(
     result = RoundResult(
         checkpoint=str(path),
         trained_on=_names(data.report, fit_ids),
+        validated_on=validated,
         heldout=_names(data.report, heldout_ids),
         sigma_hat=None if sigma_hat is None else sigma_hat.tolist(),
         sigma=None if sigma is None else sigma.tolist(),
@@ -166,6 +217,22 @@ def main(argv=None) -> int:
         help="fitted episodes held out for early stopping; 0: none, keep the last epoch",
     )
     parser.add_argument(
+        "--val-sessions",
+        nargs="+",
+        type=Path,
+        default=[],
+        help="sessions only to stop early on (never trained on); replaces --val-fraction",
+    )
+    parser.add_argument(
+        "--trunk",
+        default="",
+        help="start the conv layers from a pretrained trunk: 'default' (built once, ~3 min, "
+        "then cached) or a trunk cache key (ros2 run dart_trainer pretrain); default: none",
+    )
+    parser.add_argument(
+        "--pose-input", action="store_true", help="feed the base pose to the policy's head"
+    )
+    parser.add_argument(
         "--label-offset",
         type=int,
         default=0,
@@ -193,6 +260,9 @@ def main(argv=None) -> int:
             train_config=config,
             label_offset=args.label_offset,
             overwrite=args.overwrite,
+            val_sessions=args.val_sessions,
+            trunk=args.trunk,
+            pose_input=args.pose_input,
         )
     except (DatasetError, ValueError, FileExistsError) as err:
         print(f"train: {err}", file=sys.stderr)

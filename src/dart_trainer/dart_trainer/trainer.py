@@ -11,8 +11,8 @@
   sub  hsr/episode                        counts ended episodes for the `train_after` schedule
 
 A round is dart_trainer.offline.train_round: fit on all but `heldout_fraction` of the
-episodes, Sigma_hat on the held-out ones, scaled by `alpha` (relative to the first round's
-Sigma_hat unless `relative` is false).
+episodes (stopping early on `val_sessions` when given), Sigma_hat on the held-out ones, scaled
+by `alpha` (relative to the first round's Sigma_hat unless `relative` is false).
 """
 
 import threading
@@ -43,6 +43,13 @@ PARAMS = (
     ParamSpec("relative", True, "alpha as a multiple of T tr(Sigma_hat_1)"),
     ParamSpec("heldout_fraction", 0.2, "episodes held out to estimate Sigma; 0: fit on all",
               low=0.0, high=0.9),
+    ParamSpec("val_sessions", Parameter.Type.STRING_ARRAY, "sessions only to stop early on "
+              "(never trained on); unset: early stopping on 20% of the fitted episodes"),
+    ParamSpec("val_fraction", 0.2, "without val_sessions: fitted episodes held out for early "
+              "stopping; 0: none, every epoch", low=0.0, high=0.9),
+    ParamSpec("trunk", "", "conv layers from a pretrained trunk: 'default' or a cache key "
+              "(dart_trainer pretrain); '': from scratch"),
+    ParamSpec("pose_input", False, "feed the base pose (hsr/joint_states) to the head"),
     ParamSpec("epochs", 30, "most training epochs", low=1, high=100_000),
     ParamSpec("seed", 0, "training seed", low=0, high=2**31 - 1),
     ParamSpec("train_after", Parameter.Type.INTEGER_ARRAY, "ended-episode counts to train at"),
@@ -147,8 +154,14 @@ class Trainer(Node):
             "relative": self._value("relative"),
             "heldout_fraction": self._value("heldout_fraction"),
             "label_offset": self._value("label_offset"),
+            "val_sessions": list(self._value("val_sessions")),
+            "trunk": self._value("trunk"),
+            "pose_input": self._value("pose_input"),
             "train_config": TrainConfig(
-                epochs=self._value("epochs"), seed=self._value("seed"), progress=False
+                epochs=self._value("epochs"),
+                seed=self._value("seed"),
+                progress=False,
+                val_fraction=self._value("val_fraction"),
             ),
         }
         # Off the executor thread: services and subscriptions stay responsive meanwhile.

@@ -4,7 +4,9 @@
 paper:  # the paper's HSR sizes (Sec. 5.2): 10 + 30 demonstrations, 20 evaluations, 3 seeds
   demos_initial: 10
   demos_more: 30
+  demos_val: 5  # early stopping only: every fit trains on all its demonstrations
   evaluations: 20
+  evaluation: inprocess  # the graph's outcomes in one process (tests/test_evaluate.py)
   seeds: [0, 1, 2]
   epochs: 30
   horizon: 120
@@ -12,7 +14,9 @@ paper:  # the paper's HSR sizes (Sec. 5.2): 10 + 30 demonstrations, 20 evaluatio
 quick:  # make run: minutes on 2 cores
   demos_initial: 4
   demos_more: 8
+  demos_val: 2
   evaluations: 8
+  evaluation: inprocess
   seeds: [0]
   epochs: 12
   horizon: 120
@@ -20,7 +24,9 @@ quick:  # make run: minutes on 2 cores
 debug:  # the test suite's: seconds per phase
   demos_initial: 3
   demos_more: 2
+  demos_val: 1
   evaluations: 2
+  evaluation: graph  # the test suite runs the graph's evaluation end to end
   seeds: [0]
   epochs: 1
   horizon: 40
