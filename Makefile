@@ -2,7 +2,7 @@
 SHELL := /bin/bash
 ENV := source launch_scripts/env.sh &&
 
-.PHONY: setup run demo test lint relock
+.PHONY: setup run demo test lint bench relock
 
 setup:
 	@launch_scripts/setup.sh
@@ -18,6 +18,11 @@ lint: setup
 
 test: setup lint
 	@$(ENV) python -m pytest $(PYTEST_ARGS)
+
+# Every benchmark with a target, 3 runs each, one table (docs/results/bench.md); exit 1 on a
+# miss. BENCH_ARGS="--quick", "--only sim_rate", "--repeat 5", "--smoke" (plumbing only).
+bench: setup
+	@$(ENV) python benchmarks/run_all.py $(BENCH_ARGS)
 
 relock:
 	@launch_scripts/setup.sh --relock

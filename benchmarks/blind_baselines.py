@@ -7,6 +7,9 @@ zigzag, search one bay beside the divider or both in turn). Their success on the
 seeds as the expert says how much of the task's success needs perception at all; a learned
 policy is only evidence of imitation where it beats the best of them.
 
+A study, no target: `--json PATH` writes the best blind policy's success rate against the
+expert's as an informational row for benchmarks/run_all.py (bench_result.py).
+
     source launch_scripts/env.sh && python benchmarks/blind_baselines.py \\
         --seeds 40 --first-seed 500
 """
@@ -15,6 +18,7 @@ import argparse
 import time
 
 import numpy as np
+from bench_result import add_json_argument, finish, row
 
 from hsr_sim.blind import BLIND, replay
 from hsr_sim.env import HsrClutterEnv
@@ -57,6 +61,7 @@ def main(argv=None) -> int:
     parser.add_argument("--first-seed", type=int, default=500)
     parser.add_argument("--horizon", type=int, default=150)
     parser.add_argument("--demos", type=int, default=10, help="demonstrations to replay")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     with HsrClutterEnv(horizon=args.horizon) as env:
@@ -75,18 +80,22 @@ def main(argv=None) -> int:
             f"{replayed} of {len(seeds)}, mean {np.mean(replayed) / len(seeds):.0%}"
         )
         print(f"{'policy':<30} {'success':>12} {'steps':>6} {'s':>5}")
-        best = 0
+        best = expert_successes = 0
         for name, act in policies.items():
             start = time.perf_counter()
             successes, steps = run(env, act, seeds)
             if name in BLIND:
                 best = max(best, successes)
+            else:
+                expert_successes = successes
             print(
                 f"{name:<30} {successes:>4}/{len(seeds)} {successes / len(seeds):>5.0%} "
                 f"{steps:6.1f} {time.perf_counter() - start:5.0f}"
             )
     print(f"best blind policy: {best}/{len(seeds)} ({best / len(seeds):.0%})")
-    return 0
+    figure = f"best blind policy success, {len(seeds)} seeds (vs the expert)"
+    return finish(args, [row(figure, best / len(seeds), expert_successes / len(seeds),
+                             unit="success rate")])  # fmt: skip
 
 
 if __name__ == "__main__":

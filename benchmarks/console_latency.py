@@ -12,7 +12,8 @@
     performance.timeOrigin + now(); both are this machine's wall clock; target p50 <= 100 ms).
 
 Graph: sim (real time, --rate Hz, --size px), injector (mode none), teleop (source console),
-console (port 0), relay. Exit 1 when a target is missed.
+console (port 0), relay. Exit 1 when a target is missed (or a node exits non-zero), 2 when
+Chromium is absent. `--json PATH` writes the rows for benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/console_latency.py [--trials 20]
 """
@@ -28,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from bench_result import add_json_argument, finish, row
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Image
 
@@ -157,6 +159,7 @@ def main(argv=None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="camera window")
     parser.add_argument("--rate", type=float, default=10.0, help="sim control_rate_hz")
     parser.add_argument("--size", type=int, default=128, help="image width and height")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     if not Path(CHROMIUM).exists():
         print(f"{CHROMIUM} is absent: run launch_scripts/setup.sh", file=sys.stderr)
@@ -266,7 +269,19 @@ def report(args, stops, trips, fps, delays, codes, log_dir) -> int:
     print("targets: " + ("all met" if not misses else "NOT met: " + ", ".join(misses)))
     if not misses:
         shutil.rmtree(log_dir, ignore_errors=True)
-    return 1 if misses else 0
+    failed = sum(1 for code in codes.values() if code)
+    rows = [
+        row("console stop latency p95, key-up -> zero (vs relay round trip p95)", s95,
+            pct(trips, 95) * 1e3, unit="ms", target=STOP_TARGET * 1e3, on="measured",
+            ok=lost == 0),
+        row("console camera frames drawn (vs images published)", page_fps, sim_fps,
+            unit="frames/s", target=FPS_TARGET, op=">="),
+        row("console camera delay p50, received -> drawn", d50, unit="ms",
+            target=DELAY_TARGET * 1e3, on="measured"),
+        row("console graph nodes exiting non-zero", failed, unit="nodes", target=0,
+            on="measured"),
+    ]  # fmt: skip
+    return finish(args, rows)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 """Success of the algorithmic expert over seeds, with Gaussian noise on the executed action.
 
 executed = clip(label + N(0, s^2 I)) for each noise level s; the label stays the expert's.
+A study, no target: `--json PATH` writes each level's success rate (against the first level's)
+as informational rows for benchmarks/run_all.py (bench_result.py).
 
     MUJOCO_GL=egl PYTHONPATH=src/hsr_sim .venv/bin/python benchmarks/expert_success.py \\
         --seeds 100 --noise 0 0.02 0.05 0.1 0.15 0.2 --jobs 2
@@ -12,6 +14,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+from bench_result import add_json_argument, finish, row
 
 from hsr_sim.env import HsrClutterEnv
 from hsr_sim.expert import Expert, rollout
@@ -36,11 +39,13 @@ def main(argv=None) -> int:
         help="noise standard deviations s (m/s and rad/s)",
     )
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.jobs < 1:
         parser.error("--seeds and --jobs must be positive")
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     chunks = [seeds[i :: args.jobs] for i in range(args.jobs)]
+    rows = []
     print(f"{'noise s':>8} {'success':>8} {'visible':>8} {'clear':>8} {'steps':>6} {'p95':>5}")
     context = multiprocessing.get_context("spawn")  # one fresh GL context per worker
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=context) as pool:
@@ -62,7 +67,11 @@ def main(argv=None) -> int:
                 f"   ({len(infos)} seeds, {time.perf_counter() - start:.0f} s)",
                 flush=True,
             )
-    return 0
+            baseline = rows[0]["measured"] if rows else None
+            rows.append(row(f"expert success, noise s={noise_std:g}, {len(infos)} seeds "
+                            f"(vs s={args.noise[0]:g})", rate["success"], baseline,
+                            unit="success rate"))  # fmt: skip
+    return finish(args, rows)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,8 @@
 Both run as separate processes on one ROS domain. A probe sends one label at a time and
 waits for its answer (ping-pong), alternating between the relay and the injector (gaussian
 mode), so both see the same machine load. Prints p50/p99 round trips and the injector/relay
-ratios. Target: p50 and p99 ratios <= 1.3.
+ratios. Target: p50 and p99 ratios <= 1.3, and no injector round trip lost; exit 1 when
+missed. `--json PATH` writes the rows for benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/injector_latency.py [--samples 3000]
 """
@@ -15,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from bench_result import add_json_argument, finish, row
 from geometry_msgs.msg import TwistStamped
 
 from dart_bringup.launch import NodeProcess, Process, free_domain
@@ -66,6 +68,7 @@ class PingPong(GraphProbe):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=3000, help="round trips per hop")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     with free_domain() as domain:
         relay = Process(
@@ -106,23 +109,28 @@ def main(argv=None) -> int:
             context.try_shutdown()
             relay.stop()
             injector.stop()
-    stats = {}
+    stats, lost = {}, {}
     print(f"round trips per hop: {args.samples} (ping-pong, interleaved)")
     print(f"{'hop':10s} {'p50 us':>9s} {'p99 us':>9s} {'lost':>5s}")
     for name, values in times.items():
         values = np.array(values)
-        lost = int(np.isnan(values).sum())
+        lost[name] = int(np.isnan(values).sum())
         p50, p99 = np.nanpercentile(values, [50, 99]) * 1e6
         stats[name] = (p50, p99)
-        print(f"{name:10s} {p50:9.1f} {p99:9.1f} {lost:5d}")
+        print(f"{name:10s} {p50:9.1f} {p99:9.1f} {lost[name]:5d}")
     r50 = stats["injector"][0] / stats["relay"][0]
     r99 = stats["injector"][1] / stats["relay"][1]
-    ok = r50 <= TARGET and r99 <= TARGET
+    ok = r50 <= TARGET and r99 <= TARGET and lost["injector"] == 0
     print(
-        f"ratio injector/relay: p50 {r50:.3f}  p99 {r99:.3f}  (target <= {TARGET}: "
+        f"ratio injector/relay: p50 {r50:.3f}  p99 {r99:.3f}  (target <= {TARGET}, none lost: "
         f"{'met' if ok else 'NOT met'})"
     )
-    return 0
+    rows = [
+        row(f"injector hop round trip {q} (vs relay node)", stats["injector"][i],
+            stats["relay"][i], unit="us", target=TARGET, ok=lost["injector"] == 0)
+        for i, q in enumerate(("p50", "p99"))
+    ]  # fmt: skip
+    return finish(args, rows)
 
 
 if __name__ == "__main__":

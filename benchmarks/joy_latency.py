@@ -12,6 +12,7 @@ then lets go and times the first zero command on hsr/cmd_vel (probe-side clock, 
 Baseline, in the same run: the bare DDS hop, a round trip probe -> relay node -> probe (two
 hops; the stop path has three: Joy -> teleop -> injector -> probe). A target is met when the
 p95 is at most the target; the exit code is 1 when one is missed (or a trial never stopped).
+`--json PATH` writes the rows for benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/joy_latency.py [--trials 20]
 """
@@ -26,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from bench_result import add_json_argument, finish, row
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Joy
 
@@ -137,24 +139,27 @@ def device_trial(probe: StopProbe, fifo: Path) -> float:
             fifo.unlink()
 
 
-def summary(name: str, values, target: float | None) -> bool:
+def summary(name: str, values, target: float | None, baseline: float | None = None) -> dict:
+    """Prints one path's line; its result row (p95 in ms against the target, the baseline's)."""
     values = np.asarray(values, dtype=float)
     lost = int(np.isnan(values).sum())
     med, p95 = (np.nanpercentile(values, [50, 95]) * 1e3) if lost < len(values) else (np.nan,) * 2
+    figure = f"joy stop latency p95, {name} (vs relay round trip p95)"
     if target is None:
         print(f"{name:10s} {len(values):4d} {med:9.1f} {p95:9.1f} {'-':>9s} {'-':>7s} {lost:5d}")
-        return True
+        return row(figure, p95, unit="ms")
     ratio = p95 / (target * 1e3)
     ok = lost == 0 and ratio <= 1.0
     print(f"{name:10s} {len(values):4d} {med:9.1f} {p95:9.1f} {target * 1e3:9.0f} {ratio:7.2f} "
           f"{lost:5d}  {'met' if ok else 'NOT met'}")  # fmt: skip
-    return ok
+    return row(figure, p95, baseline, unit="ms", target=target * 1e3, on="measured", ok=lost == 0)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=20, help="trials per stop path")
     parser.add_argument("--pings", type=int, default=200, help="baseline round trips")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     times = {"baseline": [], "deadman": [], "stale": [], "device": []}
     with free_domain() as domain, tempfile.TemporaryDirectory(prefix="joy_latency-") as tmp:
@@ -202,12 +207,12 @@ def main(argv=None) -> int:
           f"{os.cpu_count()} cores)")  # fmt: skip
     print(f"{'path':10s} {'n':>4s} {'median ms':>9s} {'p95 ms':>9s} {'target':>9s} "
           f"{'p95/tgt':>7s} {'lost':>5s}")  # fmt: skip
-    summary("baseline", times["baseline"], None)
-    ok = summary("deadman", times["deadman"], DEADMAN_TARGET)
-    ok &= summary("stale", times["stale"], LOSS_TARGET)
-    ok &= summary("device", times["device"], LOSS_TARGET)
-    print("all targets met" if ok else "a target was missed")
-    return 0 if ok else 1
+    base = summary("baseline", times["baseline"], None)["measured"]
+    rows = [summary(name, times[name], target, base)
+            for name, target in (("deadman", DEADMAN_TARGET), ("stale", LOSS_TARGET),
+                                 ("device", LOSS_TARGET))]  # fmt: skip
+    print("all targets met" if all(r["pass"] for r in rows) else "a target was missed")
+    return finish(args, rows)
 
 
 if __name__ == "__main__":

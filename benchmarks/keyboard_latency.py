@@ -14,7 +14,7 @@ process on one ROS domain. Trials:
   timed to its arrival on hsr/cmd_vel: the injector's own DDS hop, the floor under both.
 
 Prints median and p95 (ms) of each, the targets, p95/target ratios; exits 1 when a p95 misses
-its target.
+its target. `--json PATH` writes the rows for benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/keyboard_latency.py [--trials 20]
 """
@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+from bench_result import add_json_argument, finish, row
 from geometry_msgs.msg import TwistStamped
 
 from dart_bringup.launch import NodeProcess, Process, free_domain, graph_env, ros_args
@@ -168,6 +169,7 @@ def main(argv=None) -> int:
     parser.add_argument("--hold", type=float, default=0.5, help="s of repeats before release")
     parser.add_argument("--repeat-timeout", type=float, default=0.12, help="teleop param")
     parser.add_argument("--key-timeout", type=float, default=0.8, help="teleop param")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     base = []
     with free_domain() as domain:
@@ -195,7 +197,7 @@ def main(argv=None) -> int:
           f"repeat_timeout {args.repeat_timeout * 1e3:.0f} ms")  # fmt: skip
     print(f"{'release -> zero on hsr/cmd_vel':32s} {'median ms':>10s} {'p95 ms':>8s} "
           f"{'lost':>5s} {'target ms':>10s} {'p95/target':>11s}")  # fmt: skip
-    missed = False
+    missed, results, base_p95 = False, [], float("nan")
     for name, values, target in rows:
         values = np.array(values, dtype=float)
         lost = int(np.isnan(values).sum())
@@ -203,13 +205,17 @@ def main(argv=None) -> int:
             float("nan"), float("nan"))  # fmt: skip
         if target is None:
             print(f"{name:32s} {median:10.1f} {p95:8.1f} {lost:5d}")
+            base_p95 = p95
             continue
         ratio = p95 / (target * 1e3)
         ok = lost == 0 and ratio <= 1.0
         missed |= not ok
         print(f"{name:32s} {median:10.1f} {p95:8.1f} {lost:5d} {target * 1e3:10.0f} "
               f"{ratio:11.2f}  {'met' if ok else 'NOT met'}")  # fmt: skip
-    return 1 if missed else 0
+        results.append(row(f"keyboard stop latency p95, {name} (vs injector hop p95)", p95,
+                           base_p95, unit="ms", target=target * 1e3, on="measured",
+                           ok=lost == 0))  # fmt: skip
+    return finish(args, results)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@ final fit and the evaluation, with the same sizes and epochs.
 
 Prints both wall times, the ratio graph / one and where the graph's time goes (collection,
 fits, evaluation: from results.json); target ratio <= 2; exit 1 when missed. Run it alone on
-the machine: another heavy job skews both sides differently.
+the machine: another heavy job skews both sides differently. `--json PATH` writes the rows for
+benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/protocol_paths.py [--n0 10 --n1 30 ...]
 """
@@ -24,6 +25,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench_result import add_json_argument, finish, row
 
 TARGET = 2.0
 
@@ -46,6 +49,7 @@ def main(argv=None) -> int:
     parser.add_argument("--epochs", type=int, default=12)
     parser.add_argument("--methods", nargs="+", default=["bc", "dart3"])
     parser.add_argument("--evaluation", choices=["inprocess", "graph"], default="inprocess")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     sizes = {
         "demos_initial": args.n0,
@@ -82,7 +86,8 @@ def main(argv=None) -> int:
     print(f"one process (screen): {one_s:5.1f} s")
     print(f"ratio graph / one process: {ratio:.2f} (target <= {TARGET}): "
           f"{'pass' if ratio <= TARGET else 'MISSED'}")  # fmt: skip
-    return 0 if ratio <= TARGET else 1
+    figure = f"protocol wall time through the graph, {'+'.join(args.methods)} (vs one process)"
+    return finish(args, [row(figure, graph_s, one_s, unit="s", target=TARGET)])
 
 
 if __name__ == "__main__":

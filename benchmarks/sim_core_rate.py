@@ -1,5 +1,8 @@
 """Rates of the simulation core: bare physics, renders, env.step, expert, reset.
 
+No target: context for sim_rate.py (where the core loop's time goes). `--json PATH` writes
+them as informational rows for benchmarks/run_all.py (bench_result.py).
+
 MUJOCO_GL=egl PYTHONPATH=src/hsr_sim .venv/bin/python benchmarks/sim_core_rate.py
 """
 
@@ -7,6 +10,7 @@ import argparse
 import time
 
 import numpy as np
+from bench_result import add_json_argument, finish, row
 
 from hsr_sim.env import HsrClutterEnv
 from hsr_sim.expert import Expert
@@ -25,6 +29,7 @@ def main(argv=None) -> int:
     parser.add_argument("--width", type=int, default=128)
     parser.add_argument("--height", type=int, default=128)
     parser.add_argument("--steps", type=int, default=300, help="control steps per measurement")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     with HsrClutterEnv(image_width=args.width, image_height=args.height) as env:
         expert = Expert(limits=env.action_limits)
@@ -63,7 +68,10 @@ def main(argv=None) -> int:
     print(f"image {args.width}x{args.height}, {substeps} physics substeps per control step")
     for name, value in rows.items():
         print(f"{name:55s} {value:8.1f}")
-    return 0
+    size = f"{args.width}x{args.height}"
+    rows = [row(f"sim core: {name.split(' (')[0]}, {size}", value, unit=name.split(" (")[1][:-1])
+            for name, value in rows.items()]  # fmt: skip
+    return finish(args, rows)
 
 
 if __name__ == "__main__":

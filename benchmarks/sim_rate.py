@@ -4,7 +4,8 @@ Core: HsrClutterEnv.step (physics, RGB render, success scoring) in a plain loop,
 Node: `ros2 run hsr_sim sim` in lockstep as a separate process, answered by an instant
 responder in this process that subscribes to the head image (raw) and replies with a command
 stamped like it, over real DDS. Both use the same image size and a zero command (the episode
-never ends), measured in alternating windows of the same run. Target: node/core >= 0.7.
+never ends), measured in alternating windows of the same run. Target: node/core >= 0.7; exit
+1 when missed. `--json PATH` writes the rows for benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/sim_rate.py [--seconds 10]
 """
@@ -15,6 +16,7 @@ import time
 
 import numpy as np
 import rclpy
+from bench_result import add_json_argument, finish, row
 from geometry_msgs.msg import TwistStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -96,6 +98,7 @@ def main(argv=None) -> int:
     parser.add_argument("--windows", type=int, default=8, help="windows of each kind")
     parser.add_argument("--width", type=int, default=128)
     parser.add_argument("--height", type=int, default=128)
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     core_rates, node_rates = measure(args.seconds, args.windows, args.width, args.height)
     core, node = float(np.median(core_rates)), float(np.median(node_rates))
@@ -108,7 +111,8 @@ def main(argv=None) -> int:
     print(f"sim node, lockstep over DDS:       {node:8.1f} steps/s")
     verdict = "met" if ratio >= TARGET else "NOT met"
     print(f"ratio node/core: {ratio:.3f} (target >= {TARGET}: {verdict})")
-    return 0
+    figure = f"sim node lockstep rate, {args.width}x{args.height} (vs bare core loop)"
+    return finish(args, [row(figure, node, core, unit="steps/s", target=TARGET, op=">=")])
 
 
 if __name__ == "__main__":

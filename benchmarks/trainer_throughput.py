@@ -5,7 +5,8 @@ synthetic 128x128 images downsampled to 64x64. The bare loop gets the training i
 preloaded onto the device and does nothing but shuffled gather + step; `fit` is timed whole:
 its own preloading, the split, validation once per epoch and early-stopping bookkeeping
 (patience off so both run every epoch). Runs alternate (bare, fit, bare, fit, ...) so both see
-the same machine load; the best of each is compared. Target: fit / bare >= 0.8.
+the same machine load; the best of each is compared. Target: fit / bare >= 0.8; exit 1 when
+missed. `--json PATH` writes the rows for benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/trainer_throughput.py [--device cuda]
 """
@@ -17,6 +18,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 import torch.nn.functional as F
+from bench_result import add_json_argument, finish, row
 
 from dart_trainer.policy_net import PolicyConfig, PolicyNet
 from dart_trainer.training import TrainConfig, fit, preload, split_episodes
@@ -70,6 +72,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=5, help="alternating runs of each")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=0, help="torch threads; 0: default")
+    add_json_argument(parser)
     args = parser.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -111,7 +114,9 @@ def main(argv=None) -> int:
     )
     ok = ratio >= TARGET
     print(f"ratio fit/bare: {ratio:.3f}  (target >= {TARGET}: {'met' if ok else 'NOT met'})")
-    return 0 if ok else 1
+    figure = f"fit() training samples/s, {args.device} (vs bare torch loop)"
+    return finish(args, [row(figure, max(fitted), max(bare), unit="samples/s", target=TARGET,
+                             op=">=")])  # fmt: skip
 
 
 if __name__ == "__main__":

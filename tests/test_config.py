@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from dart_bringup import experiment, screen
+from dart_trainer.stats import wilson_interval
 from dart_bringup.config import (
     CONFIG_DIR,
     METHODS,
@@ -28,7 +29,10 @@ def test_the_shipped_profiles_keep_their_sizes():
     paper, quick = profiles["paper"], profiles["quick"]
     assert (paper.demos_initial, paper.demos_more, paper.evaluations) == (10, 30, 20)
     assert (paper.seeds, paper.epochs, paper.horizon) == ((0, 1, 2), 30, 120)
-    assert (quick.demos_initial, quick.demos_more, quick.evaluations) == (4, 8, 8)
+    assert (quick.demos_initial, quick.demos_more, quick.evaluations) == (4, 8, 45)
+    # make run: every interval at most +-15 points (Wilson, worst case p = 0.5).
+    low, high = wilson_interval(22, 45)
+    assert (high - low) / 2 <= 0.15
     assert (quick.seeds, quick.epochs, quick.horizon) == ((0,), 12, 120)
     assert paper.methods == ("bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b")
 

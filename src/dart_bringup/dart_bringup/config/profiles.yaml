@@ -15,7 +15,7 @@ quick:  # make run: minutes on 2 cores
   demos_initial: 4
   demos_more: 8
   demos_val: 2
-  evaluations: 8
+  evaluations: 45  # Wilson 95% half-width <= 15 points at any rate
   evaluation: inprocess
   seeds: [0]
   epochs: 12
