@@ -11,11 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import Image
 from stats import assert_covariance
 from std_srvs.srv import SetBool, Trigger
 
 from dart_bringup.launch import NodeProcess, ros_args
 from dart_bringup.probe import SimProbe
+from dart_interface import names, qos
 from dart_interface.status import RecorderStatus
 from dart_teleop.bag import TYPESTORE
 
@@ -311,7 +313,9 @@ def test_a_resumed_session_numbers_its_episodes_on(domain, ros_context, tmp_path
     manifest = data / "s" / "manifest.json"
     for run in range(2):  # record one episode, stop everything, resume and record one more
         recorder = {"data_dir": str(data), "session": "s", "resume": run > 0}
-        sim = {"seed": 70 + run, "horizon": 6}
+        # The recorder reports the sim's publishers matched on its side; the sim's camera
+        # writer may match it (and the probe) later: wait for that too, or images are lost.
+        sim = {"seed": 70 + run, "horizon": 6, "wait_for_subscribers": 2}
         (tmp_path / f"{run}").mkdir()
         nodes = recording_graph(recorder, sim, domain=domain, log_dir=tmp_path / f"{run}")
         probe = SimProbe(ros_context)
@@ -340,3 +344,20 @@ def test_a_resumed_session_numbers_its_episodes_on(domain, ros_context, tmp_path
         bag = read_episode(data / "s" / entry["dir"])
         assert {t: len(m) for t, m in bag.items()} == entry["counts"]
         assert len(bag["/hsr/head_camera/image_raw"]) == entry["steps"] + 1 == 7
+
+
+def test_the_first_observation_waits_for_the_sims_own_matches(domain, ros_context, tmp_path):
+    params = {"lockstep": True, "autostart": True, "wait_for_subscribers": 2,
+              "image_width": 32, "image_height": 32}  # fmt: skip
+    with NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path):
+        probe = SimProbe(ros_context)  # one camera subscription: not enough
+        try:
+            probe.wait(lambda: probe.hears(names.IMAGE), 60, "the sim's camera")
+            probe.spin_for(2.0)
+            assert probe.statuses == {} and probe.images == {}
+            probe.node.create_subscription(Image, names.IMAGE, lambda _: None, qos.SENSOR_QOS)
+            probe.wait(lambda: 0 in probe.statuses, 30, "the first observation")
+            assert probe.statuses[0].step == 0
+            probe.wait(lambda: probe.images, 30, "its image")
+        finally:
+            probe.destroy()

@@ -5,7 +5,9 @@ read back with rosbags (a reader we did not write).
   terminal one has its label and its executed command, stamped alike;
 - episode keys from dart/operator/key (what the console's buttons send): pause, discard and
   re-record the same start, quit; and a DART round inside the session: the trainer fits after
-  the first episodes, publishes Sigma, and later episodes are recorded with it.
+  the first episodes, publishes Sigma, and later episodes are recorded with it;
+- an existing session is refused naming what a kill left open; --resume and the restart
+  policy (--respawn-delay, --respawn-max) in the plan.
 """
 
 import re
@@ -20,11 +22,13 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rosbags.highlevel import AnyReader
 from std_msgs.msg import String
 
+from dart_bringup import session
 from dart_bringup.probe import EpisodeProbe
 from dart_interface import names, qos
-from dart_interface.manifest import read_manifest
+from dart_interface.manifest import EpisodeRecord, read_manifest
 from dart_interface.status import TeleopStatus, TrainerStatus
 from dart_teleop.bag import TYPESTORE
+from dart_teleop.session import Session
 
 pytestmark = pytest.mark.graph
 
@@ -159,3 +163,58 @@ def test_episode_keys_and_a_dart_round_inside_a_session(tmp_path):
     assert later and all(r.mode == "gaussian" and any(r.sigma) for r in later)
     first = [r for r in records if r.episode == 0]
     assert not any(first[0].sigma)  # no noise before the first round
+
+
+def left_open(data, seeds=(5, 6)):
+    """A session a SIGKILL left behind: its last episode still `recording`."""
+    recorded = Session(data / "s", storage="mcap")
+    for number, seed in enumerate(seeds):
+        status = "recording" if number == len(seeds) - 1 else "complete"
+        recorded.put(EpisodeRecord(number, f"episode_{number:04d}", seed=seed, status=status))
+    return recorded.root
+
+
+def test_an_existing_session_is_refused_naming_what_a_kill_left_open(tmp_path, capsys):
+    root = left_open(tmp_path / "data")
+    argv = ["--data-dir", str(tmp_path / "data"), "--session", "s", "--no-console",
+            "--source", "simulated"]  # fmt: skip
+    assert session.main(argv) == 2
+    err = capsys.readouterr().err
+    assert "1 episode(s) left open" in err and "(episode_0001)" in err, err
+    assert f"ros2 run dart_teleop recorder --repair {root}" in err and "--resume" in err
+    assert session.main([*argv[:3], "nope", *argv[4:], "--resume"]) == 2
+    assert "--resume: no session to continue" in capsys.readouterr().err
+
+
+def test_resume_and_the_restart_policy_in_the_plan(tmp_path):
+    left_open(tmp_path / "data")
+    argv = ["--data-dir", str(tmp_path / "data"), "--session", "s", "--no-console",
+            "--source", "simulated", "--resume"]  # fmt: skip
+    specs = {s.executable: s for s in session.plan(session.parser().parse_args(argv))["specs"]}
+    assert specs["recorder"].params["resume"] is True
+    assert specs["sim"].params["seed"] == 7  # one above the session's last seed
+    assert specs["injector"].params["seed"] == 7
+    assert not specs["sim"].respawn
+    for name in ("recorder", "injector", "teleop"):
+        spec = specs[name]
+        assert (spec.respawn, spec.respawn_delay, spec.respawn_max_retries) == (True, 1.0, 3)
+    argv += ["--seed", "40", "--respawn-max", "0"]
+    specs = {s.executable: s for s in session.plan(session.parser().parse_args(argv))["specs"]}
+    assert specs["sim"].params["seed"] == 40
+    assert not any(s.respawn for s in specs.values())
+    with pytest.raises(session.SessionError, match="--respawn-delay must be in"):
+        session.plan(session.parser().parse_args([*argv, "--respawn-delay", "-1"]))
+
+
+def test_the_foxglove_bridge_joins_the_session_on_request(tmp_path):
+    argv = ["--data-dir", str(tmp_path / "data"), "--session", "s", "--no-console",
+            "--source", "simulated"]  # fmt: skip
+    plan = session.plan(session.parser().parse_args(argv))
+    assert plan["foxglove"] is None and "foxglove" not in {s.executable for s in plan["specs"]}
+    plan = session.plan(session.parser().parse_args([*argv, "--foxglove"]))
+    (bridge,) = [s for s in plan["specs"] if s.executable == "foxglove"]
+    assert bridge.params == {"port": 8765} and plan["foxglove"] == "ws://127.0.0.1:8765"
+    plan = session.plan(session.parser().parse_args([*argv, "--foxglove", "9001"]))
+    assert plan["foxglove"] == "ws://127.0.0.1:9001"
+    with pytest.raises(session.SessionError, match=r"--foxglove PORT must be in \[1, 65535\]"):
+        session.plan(session.parser().parse_args([*argv, "--foxglove", "0"]))

@@ -14,7 +14,7 @@ Nodes are listed in start order; STOP_FIRST is the order to stop them in (the re
 so that it closes its bag with everything the others sent).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from dart_bringup.launch import NodeSpec
@@ -138,11 +138,16 @@ def session_graph(
     trainer: dict | None = None,
     joy: dict | None = None,
     teleop_args: tuple = (),
+    respawn: tuple[float, int] | None = None,
 ) -> list[NodeSpec]:
     """A supervisor session (dart_bringup.session): the sim with `sim`'s parameters (real
     time unless lockstep), the teleop with `source` (the keyboard one in this terminal), the
     injector, the recorder; the console node, the trainer (DART rounds) and the joy device
-    reader when given their parameters."""
+    reader when given their parameters.
+
+    `respawn` (delay s, most restarts): every node but the sim is started again when it dies,
+    the recorder with resume:=true (it repairs what the dead one left open and records on).
+    The sim is not: a new one would start its episodes and its clock over."""
     teleop = NodeSpec("dart_teleop", "teleop", {"source": source, **source_params},
                       args=tuple(teleop_args), terminal=source == "keyboard")  # fmt: skip
     specs = [
@@ -157,4 +162,13 @@ def session_graph(
         specs.append(NodeSpec("dart_teleop", "console", console))
     if trainer is not None:
         specs.append(NodeSpec("dart_trainer", "trainer", trainer))
-    return specs
+    if respawn is None:
+        return specs
+    delay, retries = respawn
+    return [
+        spec if spec.executable == "sim" else replace(
+            spec, respawn=True, respawn_delay=delay, respawn_max_retries=retries,
+            respawn_params={"resume": True} if spec.executable == "recorder" else {},
+        )
+        for spec in specs
+    ]  # fmt: skip

@@ -7,9 +7,22 @@
 
 Each node runs through `ros2 run` in its own session (process group), logging to a file, and
 is stopped with SIGINT, then SIGTERM, then SIGKILL, so that no process outlives its owner.
+A launcher that is itself SIGKILLed cannot stop anything, so every node also dies with it:
+a small preexec sets prctl(PR_SET_PDEATHSIG, SIGTERM) in the child (kept across the exec of
+`ros2 run` and of the node; SIGTERM so that the node still shuts down cleanly and the
+recorder closes its bags), and a child whose launcher is already gone stops at once.
+
+Restart policy (ROS launch's `respawn`): a NodeSpec with `respawn=True` is started again
+`respawn_delay` seconds after it exits, at most `respawn_max_retries` times (-1: always);
+the respawned one gets `respawn_params` on top of its parameters (the recorder's
+`resume:=true`: repair what the dead one left open, then record on) and appends to the same
+log. Graph.check() applies it (every GraphProbe.wait calls check): a node that exits and
+may restart is no failure; one that exits for good raises ChildDied. `restart_decision` is
+the policy itself, free of processes.
 """
 
 import contextlib
+import ctypes
 import fcntl
 import json
 import os
@@ -100,13 +113,39 @@ def ros_args(params: dict | None = None, remaps: dict | None = None) -> list[str
     return args
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+DEATH_SIGNAL = signal.SIGTERM  # a clean node shutdown (run_node), bags closed
+try:  # looked up here: after fork, the child only calls it (no dlopen in a forked child)
+    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):  # not Linux
+    _PRCTL = None
+
+
+def _die_with(parent: int):
+    """A preexec for Popen: the child gets DEATH_SIGNAL when its launcher (`parent`) dies.
+
+    The kernel sends it when the thread that forked the child exits, so start and restart
+    nodes from the launcher's main thread. Where prctl is missing (not Linux) it does nothing.
+    """
+
+    def preexec():
+        if _PRCTL is None:
+            return
+        _PRCTL(PR_SET_PDEATHSIG, int(DEATH_SIGNAL), 0, 0, 0)
+        if os.getppid() != parent:  # the launcher died before prctl: nobody would signal
+            os.kill(os.getpid(), DEATH_SIGNAL)
+
+    return preexec
+
+
 class Process:
     """A node process started from `command`, in its own session, logging to a file."""
 
     def __init__(self, command: list[str], *, name: str, domain: int, log_dir=None,
-                 terminal: bool = False):  # fmt: skip
+                 terminal: bool = False, append: bool = False):  # fmt: skip
         """`terminal`: the process reads and writes the terminal this one runs in (stdin and
-        stdout inherited: the keyboard teleop); its stderr (the ROS log) still goes to the log."""
+        stdout inherited: the keyboard teleop); its stderr (the ROS log) still goes to the log.
+        `append`: add to an existing log (a respawned node) instead of starting it afresh."""
         self.name = name
         # Without a log_dir the log goes to a temporary directory of its own, removed when the
         # process leaves its `with` block cleanly (exit code 0, no exception) and kept otherwise,
@@ -117,7 +156,7 @@ class Process:
         env = {**os.environ, **graph_env(domain), "PYTHONUNBUFFERED": "1"}
         env["RCUTILS_COLORIZED_OUTPUT"] = "0"
         self.command = command
-        with open(self.log_path, "wb") as log:
+        with open(self.log_path, "ab" if append else "wb") as log:
             self.process = subprocess.Popen(
                 command,
                 stdout=None if terminal else log,
@@ -125,7 +164,9 @@ class Process:
                 stdin=None if terminal else subprocess.DEVNULL,
                 env=env,
                 start_new_session=True,
+                preexec_fn=_die_with(os.getpid()),
             )
+        self.pid = self.process.pid
 
     def __enter__(self):
         return self
@@ -182,25 +223,55 @@ class NodeProcess(Process):
     """A node started with `node_command`, named by its executable."""
 
     def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None,
-                 args=(), terminal: bool = False):  # fmt: skip
+                 args=(), terminal: bool = False, append: bool = False):  # fmt: skip
         command = node_command(package, executable, params, remaps, args)
         super().__init__(command, name=executable, domain=domain, log_dir=log_dir,
-                         terminal=terminal)  # fmt: skip
+                         terminal=terminal, append=append)  # fmt: skip
 
 
 @dataclass(frozen=True)
 class NodeSpec:
-    """One node of a graph: what `ros2 run` starts, with which parameters."""
+    """One node of a graph: what `ros2 run` starts, with which parameters, and whether it is
+    started again when it exits (ROS launch's respawn, respawn_delay, respawn_max_retries)."""
 
     package: str
     executable: str
     params: dict = field(default_factory=dict)
     args: tuple = ()  # more ROS arguments after the parameters: ("--params-file", PATH)
     terminal: bool = False  # reads the terminal (the keyboard teleop): stdin/stdout inherited
+    respawn: bool = False  # start it again when it exits
+    respawn_delay: float = 0.0  # s after its exit is noticed
+    respawn_max_retries: int = -1  # restarts at most (-1: no limit)
+    respawn_params: dict = field(default_factory=dict)  # on top of `params` when respawned
+
+    def __post_init__(self):
+        if self.respawn_delay < 0:
+            raise ValueError(f"{self.executable}: respawn_delay must be >= 0 s; got "
+                             f"{self.respawn_delay}")  # fmt: skip
+        if self.respawn_max_retries < -1:
+            raise ValueError(f"{self.executable}: respawn_max_retries must be -1 (no limit) "
+                             f"or >= 0; got {self.respawn_max_retries}")  # fmt: skip
 
 
 class ChildDied(RuntimeError):
     pass
+
+
+def restart_decision(spec: NodeSpec, restarts: int, since_exit: float, *,
+                     expected: bool = False, code: int | None = None) -> str:  # fmt: skip
+    """What to do with `spec`'s exited process: "restart", "wait" (its delay runs) or "end".
+
+    `restarts`: how often it was restarted already; `since_exit`: seconds since its exit was
+    noticed; `expected` with exit `code` 0: a node whose clean exit ends its part (the teleop's
+    quit) is never restarted, whatever its policy.
+    """
+    if expected and code == 0:
+        return "end"
+    if not spec.respawn:
+        return "end"
+    if 0 <= spec.respawn_max_retries <= restarts:
+        return "end"
+    return "restart" if since_exit >= spec.respawn_delay else "wait"
 
 
 class Graph:
@@ -209,17 +280,27 @@ class Graph:
     def __init__(self, specs: list[NodeSpec], *, domain: int, log_dir):
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.domain = domain
+        self.specs = {spec.executable: spec for spec in specs}
         self.nodes = {}
         self.codes = {}  # exit codes, once stopped
+        self.restarts = {spec.executable: 0 for spec in specs}  # respawns so far
+        self.exits = {}  # name -> monotonic time its exit was noticed (its delay runs)
+        self.events = []  # what check() did, one line each (see check)
+        self.stopping = False
         try:
             for spec in specs:
-                self.nodes[spec.executable] = NodeProcess(
-                    spec.package, spec.executable, spec.params, domain=domain, log_dir=log_dir,
-                    args=spec.args, terminal=spec.terminal,
-                )  # fmt: skip
+                self.nodes[spec.executable] = self._start(spec)
         except BaseException:
             self.stop()
             raise
+
+    def _start(self, spec: NodeSpec, respawn: bool = False) -> NodeProcess:
+        params = {**spec.params, **spec.respawn_params} if respawn else spec.params
+        return NodeProcess(
+            spec.package, spec.executable, params, domain=self.domain, log_dir=self.log_dir,
+            args=spec.args, terminal=spec.terminal, append=respawn,
+        )  # fmt: skip
 
     def __enter__(self):
         return self
@@ -227,15 +308,50 @@ class Graph:
     def __exit__(self, *exc):
         self.stop()
 
-    def check(self) -> None:
-        """Raise ChildDied naming the first node that exited, with the end of its log."""
-        for name, node in self.nodes.items():
-            if not node.alive():
+    def pids(self) -> dict[str, int]:
+        return {name: node.pid for name, node in self.nodes.items()}
+
+    def check(self, expected: tuple[str, ...] = ()) -> list[str]:
+        """Restart the exited nodes whose policy says so; return the new `events` lines.
+
+        Raise ChildDied naming the first node that exited for good, with the end of its log;
+        a node in `expected` that exited with code 0 is left as it is (its part is over).
+        """
+        new = []
+        for name, node in list(self.nodes.items()):
+            if self.stopping or node.alive():
+                continue
+            code = node.returncode
+            seen = self.exits.setdefault(name, time.monotonic())
+            # A process put into `nodes` by hand has no spec: it is never restarted.
+            spec = self.specs.get(name) or NodeSpec("", name)
+            decision = restart_decision(spec, self.restarts.get(name, 0),
+                                        time.monotonic() - seen,
+                                        expected=name in expected, code=code)  # fmt: skip
+            if decision == "end" and name in expected and code == 0:
+                continue
+            if decision == "end":
                 tail = "\n".join(node.log().splitlines()[-15:])
-                raise ChildDied(f"{name} exited with code {node.returncode}:\n{tail}")
+                again = f" (after {self.restarts[name]} restarts)" if spec.respawn else ""
+                raise ChildDied(f"{name} exited with code {code}{again}:\n{tail}")
+            if decision == "wait":
+                continue
+            self.restarts[name] += 1
+            del self.exits[name]
+            limit = self.specs[name].respawn_max_retries
+            with open(node.log_path, "a") as log:
+                log.write(f"\n--- launch: {name} exited with code {code}; respawn "
+                          f"{self.restarts[name]} ---\n")  # fmt: skip
+            self.nodes[name] = self._start(self.specs[name], respawn=True)
+            count = f"{self.restarts[name]}" + (f" of {limit}" if limit >= 0 else "")
+            new.append(f"{name} exited with code {code}; restarted ({count}) as pid "
+                       f"{self.nodes[name].pid}")  # fmt: skip
+        self.events += new
+        return new
 
     def stop(self, first: tuple[str, ...] = ()) -> dict[str, int]:
         """Stop `first` (in order), then the rest, newest first; return the exit codes."""
+        self.stopping = True  # nothing is restarted from here on
         order = [n for n in first if n in self.nodes]
         order += [n for n in reversed(self.nodes) if n not in order]
         self.codes = {name: self.nodes[name].stop() for name in order}

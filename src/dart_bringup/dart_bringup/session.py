@@ -16,7 +16,16 @@ it. Episode 0 starts once the recorder hears the whole graph; then the operator'
 keys run the session (next, discard and re-record, pause, quit). It ends on quit, on Ctrl-C,
 or after --episodes ended episodes, and prints a summary: episodes kept and discarded,
 success, what the recorder could not record, the Sigma of each round.
-Exit codes: 0 after a clean end, 1 when a node died, 2 on bad arguments.
+
+Node faults: every node but the sim is restarted when it dies (--respawn-delay after, at
+most --respawn-max times; 0: never), and the session goes on: meanwhile the sim stops the
+base (watchdog_timeout), a restarted teleop or injector picks up the current observation, a
+restarted recorder repairs the episode the dead one left open (status `repaired`) and
+records from the sim's next episode on. The nodes die with the session even when it is
+SIGKILLed (dart_bringup.launch). `--resume` continues an existing session (the next seed
+after its last one unless --seed says otherwise); without it an existing one is refused,
+naming the episodes a kill left open and the command that repairs them.
+Exit codes: 0 after a clean end, 1 when a node died for good, 2 on bad arguments.
 """
 
 import argparse
@@ -34,12 +43,13 @@ from std_msgs.msg import Float64MultiArray
 from dart_bringup.config import METHODS
 from dart_bringup.driver import run_graph
 from dart_bringup.graphs import STOP_FIRST, SessionSpec, session_graph
-from dart_bringup.launch import ChildDied, free_domain
+from dart_bringup.launch import ChildDied, NodeSpec, free_domain
 from dart_interface import names, qos
 from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import sigma_from_msg
 from dart_interface.status import TeleopStatus
 from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
+from dart_teleop.recorder import open_episodes_note
 from dart_teleop.session import check_data_dir
 
 ALIASES = {"dart": "dart3"}
@@ -65,7 +75,8 @@ def parser() -> argparse.ArgumentParser:
     add("--label-offset", type=int, default=None, help="pair frame i's image with frame "
         "i+k's label when training (default: a person's 0.25 s reaction in frames for human "
         "sources, 0 for algorithmic)")  # fmt: skip
-    add("--seed", type=int, default=0, help="first episode's sim seed, +1 per episode")
+    add("--seed", type=int, default=None, help="first episode's sim seed, +1 per episode "
+        "(default 0; with --resume one above the session's last)")  # fmt: skip
     add("--horizon", type=int, default=300, help="steps before an episode ends (default 300: "
         "30 s at 10 Hz)")  # fmt: skip
     add("--rate", type=float, default=10.0, help="control rate in Hz (default 10)")
@@ -78,12 +89,21 @@ def parser() -> argparse.ArgumentParser:
     add("--host", default="127.0.0.1", help="console bind address (off loopback a token is "
         "required; it is printed in the URL)")  # fmt: skip
     add("--port", type=int, default=8090, help="console port (default 8090)")
+    add("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+        help="also start the Foxglove bridge on ws://127.0.0.1:PORT (default 8765; "
+        "docs/foxglove/dart_session_layout.json is the layout to open)")  # fmt: skip
     add("--joy-device", default=None, help="joy: start the gamepad reader on this device "
         "(/dev/input/js0 or /dev/input/eventN); else a joy driver must publish joy")  # fmt: skip
     add("--joy-config", default="xbox", help="joy: controller layout (default xbox)")
     add("--data-dir", type=Path, default=Path("data"), help="where sessions go (default data)")
     add("--session", default=None, help="session name (default session_<source>_<time>)")
     add("--storage", default="mcap", choices=["mcap", "sqlite3"], help="rosbag2 storage")
+    add("--resume", action="store_true", help="continue the existing --session: what a kill "
+        "left open is repaired first, new episodes are numbered on")  # fmt: skip
+    add("--respawn-delay", type=float, default=1.0, help="s before a node that died is "
+        "started again (default 1)")  # fmt: skip
+    add("--respawn-max", type=int, default=3, help="restarts of each node at most (0: a node "
+        "that dies ends the session; default 3)")  # fmt: skip
     return p
 
 
@@ -128,12 +148,17 @@ def plan(args) -> dict:
         raise SessionError("--lockstep: a person needs the sim in real time; only the "
                            "simulated and algorithmic sources run in lockstep")  # fmt: skip
     bounds = (("--episodes", args.episodes, 0), ("--train-after", args.train_after, 2),
-              ("--epochs", args.epochs, 1), ("--horizon", args.horizon, 1))  # fmt: skip
+              ("--epochs", args.epochs, 1), ("--horizon", args.horizon, 1),
+              ("--respawn-max", args.respawn_max, 0), ("--seed", args.seed or 0, 0))  # fmt: skip
     for name, value, low in bounds:
         if value < low:
             raise SessionError(f"{name} must be >= {low}; got {value}")
+    if not 0 <= args.respawn_delay <= 600:
+        raise SessionError(f"--respawn-delay must be in [0, 600] s; got {args.respawn_delay}")
     if not 0.5 <= args.rate <= 200:
         raise SessionError(f"--rate must be in [0.5, 200] Hz; got {args.rate}")
+    if args.foxglove is not None and not 1 <= args.foxglove <= 65535:
+        raise SessionError(f"--foxglove PORT must be in [1, 65535]; got {args.foxglove}")
     width, height = _size(args.image)
     source_params = _source_params(args.source_param)
     if args.source == "simulated" and args.episodes:
@@ -143,13 +168,12 @@ def plan(args) -> dict:
         delay = source_params.get("reaction_delay", HUMAN_DELAY)
         offset = 0 if args.source == "algorithmic" else round(float(delay) * args.rate)
     name = args.session or time.strftime(f"session_{args.source}_%Y%m%d_%H%M%S")
-    spec = SessionSpec(args.data_dir.resolve(), name, args.storage)
+    spec = SessionSpec(args.data_dir.resolve(), name, args.storage, resume=args.resume)
     try:
         check_data_dir(spec.dir.parent)
     except ValueError as err:
         raise SessionError(f"--data-dir: {err}") from None
-    if spec.dir.exists():
-        raise SessionError(f"{spec.dir} exists already; choose another --session")
+    seed = _first_seed(spec, args.seed)
     token = ""
     if args.host not in LOOPBACK:
         token = secrets.token_urlsafe(16)
@@ -171,19 +195,42 @@ def plan(args) -> dict:
                    f".{name}.rounds")), "alpha": float(method.alpha), "relative": True,
                    "train_after": [args.train_after], "epochs": args.epochs,
                    "label_offset": offset}  # fmt: skip
-    sim = {"lockstep": args.lockstep, "control_rate_hz": float(args.rate), "seed": args.seed,
+    sim = {"lockstep": args.lockstep, "control_rate_hz": float(args.rate), "seed": seed,
            "horizon": args.horizon, "image_width": width, "image_height": height}  # fmt: skip
-    injector = {"mode": method.mode, "seed": args.seed}
+    injector = {"mode": method.mode, "seed": seed}
+    respawn = (args.respawn_delay, args.respawn_max) if args.respawn_max else None
     url = None
     if console is not None:
         host = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
         url = f"http://{host}:{args.port}/" + (f"?token={token}" if token else "")
-    return {
-        "method": method, "spec": spec, "url": url, "offset": offset,
-        "specs": session_graph(spec, source=args.source, source_params=source_params,
-                               injector=injector, sim=sim, console=console, trainer=trainer,
-                               joy=joy, teleop_args=teleop_args),
-    }  # fmt: skip
+    specs = session_graph(spec, source=args.source, source_params=source_params,
+                          injector=injector, sim=sim, console=console, trainer=trainer,
+                          joy=joy, teleop_args=teleop_args, respawn=respawn)  # fmt: skip
+    foxglove = None
+    if args.foxglove is not None:  # loopback only: the protocol has no authentication
+        specs.append(NodeSpec("dart_bringup", "foxglove", {"port": args.foxglove}))
+        foxglove = f"ws://127.0.0.1:{args.foxglove}"
+    return {"method": method, "spec": spec, "url": url, "offset": offset, "specs": specs,
+            "foxglove": foxglove}  # fmt: skip
+
+
+def _first_seed(spec: SessionSpec, seed: int | None) -> int:
+    """The first sim seed; SessionError for an existing session without --resume (naming what
+    a kill left open) or a --resume without one."""
+    if not spec.resume:
+        if spec.dir.exists():
+            raise SessionError(
+                f"{spec.dir} exists already{open_episodes_note(spec.dir)}; pass --resume to "
+                "continue it, or choose another --session"
+            )
+        return 0 if seed is None else seed
+    try:
+        records = read_manifest(spec.dir).episodes
+    except ManifestError as err:
+        raise SessionError(f"--resume: no session to continue in {spec.dir}: {err}") from None
+    if seed is not None:
+        return seed
+    return max((r.seed for r in records), default=-1) + 1
 
 
 def key_help(source: str) -> str:
@@ -248,7 +295,12 @@ def say(text: str) -> None:
 
 
 def summary(
-    spec: SessionSpec, monitor: Monitor, codes: dict, log_dir: Path, horizon: int
+    spec: SessionSpec,
+    monitor: Monitor,
+    codes: dict,
+    log_dir: Path,
+    horizon: int,
+    restarts: tuple = (),
 ) -> list[str]:
     try:
         records = read_manifest(spec.dir).episodes
@@ -273,20 +325,21 @@ def summary(
     if open_ones:
         lines.append(f"summary: {open_ones} left open; run: ros2 run dart_teleop recorder "
                      f"--repair {spec.dir}")  # fmt: skip
+    for line in restarts:
+        lines.append(f"summary: {line}")
     lines.append(f"summary: node exit codes {codes}; node logs in {log_dir}/")
     return lines
 
 
-def _died(name: str, process) -> ChildDied:
-    tail = "\n".join(process.log().splitlines()[-15:])
-    return ChildDied(f"{name} exited with code {process.returncode}:\n{tail}")
-
-
-def _check_others(graph) -> None:
-    """ChildDied for a node other than the teleop that exited (the teleop quits by design)."""
-    for name, process in graph.nodes.items():
-        if name != "teleop" and not process.alive():
-            raise _died(name, process)
+def _supervise(graph, shown: list) -> bool:
+    """Restart the nodes that died (their policy permitting), saying so (also what the
+    driver's waits restarted: `shown` holds how many events were said); ChildDied for one
+    that died for good. True once the teleop has quit (exit 0: the operator's quit)."""
+    graph.check(expected=("teleop",))
+    for line in graph.events[shown[0] :]:
+        say(line)
+    shown[0] = len(graph.events)
+    return graph.nodes["teleop"].returncode == 0
 
 
 def main(argv=None) -> int:
@@ -298,6 +351,7 @@ def main(argv=None) -> int:
         return 2
     spec, specs = setup["spec"], setup["specs"]
     log_dir = spec.dir.with_name(f".{spec.name}.logs")
+    before = len(read_manifest(spec.dir).episodes) if spec.resume else 0  # resumed: recorded
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwinds into the cleanup below
     code, graph, monitor = 0, None, None
     with free_domain() as domain:
@@ -306,6 +360,9 @@ def main(argv=None) -> int:
             f"bags go to {spec.dir}/; node logs in {log_dir}/; ROS_DOMAIN_ID={domain}")  # fmt: skip
         if setup["url"]:
             say(f"operator console: {setup['url']}")
+        if setup["foxglove"]:
+            say(f"Foxglove: Open connection -> Foxglove WebSocket -> {setup['foxglove']}; "
+                "layout: docs/foxglove/dart_session_layout.json")  # fmt: skip
         if setup["method"].alpha is not None:
             say(f"DART: after {args.train_after} episodes the trainer fits and publishes Sigma "
                 f"(alpha {setup['method'].alpha:g}, label offset {setup['offset']})")  # fmt: skip
@@ -324,21 +381,19 @@ def main(argv=None) -> int:
                 for line in key_help(args.source).splitlines():
                     print(line + "\r", flush=True)
                 driver.reset()
-                say("episode 0 started")
-                teleop = driver.graph.nodes["teleop"]
-                while teleop.alive():
-                    _check_others(graph)
+                say("episode 0 started; node pids: " + ", ".join(
+                    f"{name} {pid}" for name, pid in graph.pids().items()))  # fmt: skip
+                shown = [0]
+                while not _supervise(graph, shown):
                     driver.spin_for(0.1)
                     monitor.poll()
                     if args.episodes and len(monitor.reported) >= args.episodes:
                         say(f"{args.episodes} episodes ended")
                         break
-                if not teleop.alive() and teleop.returncode != 0:
-                    raise _died("teleop", teleop)
                 # The ended episodes' bags close within close_grace (the open one, if any, at
                 # shutdown); the teleop may have quit already, so its exit is no failure here.
                 driver.graph = None
-                driver.wait_closed(spec.dir, len(monitor.reported), timeout=30)
+                driver.wait_closed(spec.dir, before + len(monitor.reported), timeout=30)
         except (ChildDied, TimeoutError, KeyboardInterrupt) as err:
             why = str(err) if str(err) else "interrupted (Ctrl-C)"
             if isinstance(err, KeyboardInterrupt):
@@ -348,7 +403,8 @@ def main(argv=None) -> int:
                 code = 1
     codes = graph.codes if graph is not None else {}
     if monitor is not None:
-        for line in summary(spec, monitor, codes, log_dir, args.horizon):
+        restarts = tuple(graph.events) if graph is not None else ()
+        for line in summary(spec, monitor, codes, log_dir, args.horizon, restarts):
             print(line)
     return code
 

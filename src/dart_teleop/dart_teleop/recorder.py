@@ -12,8 +12,12 @@ dart_teleop.bag for crash safety (`recorder --repair SESSION_DIR` after a SIGKIL
   srv dart/recorder/pause   (SetBool)  pause / resume writing; paused messages are counted
   srv dart/recorder/discard (Trigger)  move the current (or last) episode aside
 
-An existing session is refused unless `resume:=true`: then what a kill left open is repaired
-first and new episodes are numbered on after the session's last one.
+An existing session is refused unless `resume:=true` (the refusal names the episodes a kill
+left open and the command that repairs them): then what a kill left open is repaired first
+and new episodes are numbered on after the session's last one. A resumed recorder that
+first hears the sim inside an episode (step > 0, or ended: a respawn of a killed recorder in
+a running session) records from the sim's next episode on: the rest of that one, whose start
+the dead recorder wrote (now repaired), goes to no bag (counted as unassigned).
 """
 
 import shutil
@@ -115,6 +119,7 @@ class Recorder(Node):
             close_grace=p["close_grace"],
             episode_offset=self.session.next_episode() if p["resume"] else 0,
         )
+        self.rejoining = p["resume"]  # the numbering waits for the first status heard
         # Whoever starts episodes can wait on this until every source is connected: a
         # publisher not yet matched would lose its first messages to the bag.
         self.status_pub = self.create_publisher(DiagnosticStatus, names.RECORDER_STATUS,
@@ -133,9 +138,8 @@ class Recorder(Node):
         try:
             return Session(root, storage=self.storage)
         except FileExistsError as err:  # never overwrite a recording
-            raise ValueError(
-                f"session: {err}; pass -p resume:=true to continue it, or choose another session"
-            ) from err
+            raise ValueError(f"session: {err}{open_episodes_note(root)}; pass -p resume:=true "
+                             "to continue it, or choose another session") from err  # fmt: skip
         except OSError as err:
             raise ValueError(f"data_dir: cannot create the session {root}: {err}") from err
 
@@ -188,7 +192,25 @@ class Recorder(Node):
         except (ValueError, RuntimeError) as err:  # RuntimeError: rmw's, for broken CDR
             self.get_logger().error(f"not recorded: {err}", throttle_duration_sec=5.0)
             return
+        if self.rejoining:
+            self._rejoin(status)
         self.router.status(status, data)
+
+    def _rejoin(self, status: EpisodeStatus) -> None:
+        """A resumed recorder's first status: number the sim's episodes on from the session's
+        next one; one already under way (a respawn mid-session) is not recorded."""
+        self.rejoining = False
+        following = self.session.next_episode()
+        if status.step == 0 and not status.done:
+            self.router.episode_offset = following - status.episode
+            return
+        self.router.episode_offset = following - (status.episode + 1)
+        self.router.finished.add(following - 1)  # the rest of it: recorded nowhere
+        self.get_logger().warning(
+            f"joined during the sim's episode {status.episode} (step {status.step}"
+            f"{', ended' if status.done else ''}): its rest is not recorded; the sim's next "
+            f"episode is recorded as episode {following}"
+        )
 
     # --- the router's sink ------------------------------------------------------------------
     def open(self, record: EpisodeRecord) -> None:
@@ -325,6 +347,20 @@ class Recorder(Node):
             self.save(record)
 
         future.add_done_callback(done)
+
+
+def open_episodes_note(root: Path) -> str:
+    """`; it has episode(s) [...] left open ... run: ...` for a session a kill left open."""
+    try:
+        records = Session.open(root).manifest.episodes
+    except ManifestError:
+        return ""
+    left = [r.dir for r in records if r.status == "recording"]
+    if not left:
+        return ""
+    return (f"; it has {len(left)} episode(s) left open by a recorder that did not stop "
+            f"cleanly ({', '.join(left)}): resume:=true repairs them first, and so does "
+            f"`ros2 run dart_teleop recorder --repair {root}`")  # fmt: skip
 
 
 def main(args=None):

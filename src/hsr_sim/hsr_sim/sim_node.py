@@ -12,7 +12,21 @@
 lockstep:=true  publish observation k, wait for the command stamped k, step, publish k+1.
 lockstep:=false step at control_rate_hz on wall time with the latest command; a zero command
                 after watchdog_timeout seconds without a new one.
+
+The watchdog in both modes: once no command came for watchdog_timeout seconds (a teleop or
+injector killed, a graph not connected), hsr/episode says so: level WARN (else OK) and a
+message naming hsr/cmd_vel and what the base does (else running, success, ...); the log warns
+once (in real time: when it stops a moving base). In real time the base is commanded to
+zero; in lockstep it is still (lockstep never steps without the command of the observation
+it waits for): the observation, republished every RESEND_PERIOD for a late or restarted
+node, carries the flag. A command clears it. A real-time sim that no command has reached
+yet is idle and says nothing.
+
 Sim time runs on across episodes, so stamps are unique and /clock never goes back.
+With wait_for_subscribers:=N an episode's first observation waits until the camera publisher
+has matched N subscriptions on its own side: DDS matches a reader and a writer each on its
+own, so a recorder that reports the sim's publishers matched may still miss what the sim
+sends before the sim has matched it.
 """
 
 import math
@@ -38,6 +52,7 @@ from hsr_sim import model as world
 from hsr_sim.env import HsrClutterEnv
 
 RESEND_PERIOD = 1.0  # s of wall time: lockstep republishes an unanswered observation
+MATCH_TIMEOUT = 10.0  # s of wall time an episode's first observation waits for subscribers
 
 PARAMS = (
     ParamSpec("seed", 0, "seed of the next episode; later ones count up", low=0, high=2**31 - 1),
@@ -55,6 +70,10 @@ PARAMS = (
     ParamSpec("physics_substeps", 20, "physics steps per control step", low=1, high=1000,
               read_only=True),
     ParamSpec("autostart", True, "start the first episode without a reset", read_only=True),
+    ParamSpec("wait_for_subscribers", 0,
+              "an episode's first observation waits (at most 10 s) until the camera publisher "
+              "has matched this many subscriptions itself (a recorder that sees the sim may "
+              "not be seen by it yet: DDS matches each side on its own)", low=0, high=1000),
 )  # fmt: skip
 
 
@@ -98,6 +117,8 @@ class Sim(Node):
         self.command_time = -math.inf  # wall time of the latest command (real-time mode)
         self.watchdog_tripped = False
         self.last_publish = 0.0
+        self.waiting_since = time.monotonic()  # lockstep: the awaited command since
+        self.held_since = None  # the first observation waits for subscribers since (wall time)
         self._camera_info = self._make_camera_info()
 
         self.clock_pub = self.create_publisher(ClockMsg, names.CLOCK, 10)
@@ -106,9 +127,10 @@ class Sim(Node):
         self.joints_pub = self.create_publisher(JointState, names.JOINT_STATES, 10)
         self.objects_pub = self.create_publisher(PoseArray, names.OBJECTS, 10)
         self.episode_pub = self.create_publisher(DiagnosticStatus, names.EPISODE, qos.LATCHED_QOS)
-        self.create_subscription(
+        command_sub = self.create_subscription(
             TwistStamped, names.EXECUTED_CMD, self.command_callback, qos.COMMAND_QOS
         )
+        self.cmd_topic = command_sub.topic_name
         self.create_service(Trigger, names.RESET, self.reset_callback)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
@@ -147,8 +169,28 @@ class Sim(Node):
         self.info = self.env.info
         self.running = True
         self.command = np.zeros(3)
+        self.watchdog_tripped = False
         self.get_logger().info(f"episode {self.episode} seed {self.seed}")
+        self.held_since = time.monotonic()
+        self._release_first()
+
+    def _release_first(self) -> bool:
+        """Publish the episode's first observation once the camera publisher has matched
+        wait_for_subscribers subscriptions (or MATCH_TIMEOUT passed); True once it is out."""
+        if self.held_since is None:
+            return True
+        wanted = self.get_parameter("wait_for_subscribers").value
+        matched = self.image_pub.get_subscription_count()
+        late = time.monotonic() - self.held_since > MATCH_TIMEOUT
+        if matched < wanted and not late:
+            return False
+        if matched < wanted:
+            self.get_logger().warning(f"episode {self.episode}: only {matched} of "
+                                      f"wait_for_subscribers={wanted} subscriptions matched "
+                                      f"after {MATCH_TIMEOUT:g} s; starting anyway")  # fmt: skip
+        self.held_since = None
         self.publish_observation()
+        return True
 
     # --- commands and stepping ------------------------------------------------------------
     def command_callback(self, msg: TwistStamped) -> None:
@@ -162,25 +204,39 @@ class Sim(Node):
         if not self.lockstep:
             self.command, self.command_time = action, time.monotonic()
             return
-        if not self.running or stamp_key(msg.header) != self.stamp:
+        held = self.held_since is not None  # nothing of this episode is out yet
+        if not self.running or held or stamp_key(msg.header) != self.stamp:
             self.ignored_commands += 1  # an answer to an older observation, or no episode
             return
+        self.watchdog_tripped = False
         self.step(action)
 
     def control_callback(self) -> None:
         """Real time: one step per period with the latest command, zero once it is stale."""
-        if not self.running:
+        if not self.running or not self._release_first():
             return
         stale = time.monotonic() - self.command_time > self.get_parameter("watchdog_timeout").value
         if stale and not self.watchdog_tripped and self.command.any():
-            self.get_logger().warning("no command within watchdog_timeout: stopping the base")
+            self.get_logger().warning(f"no command within watchdog_timeout on {self.cmd_topic}:"
+                                      " stopping the base")  # fmt: skip
         self.watchdog_tripped = stale
         self.step(np.zeros(3) if stale else self.command)
 
     def resend_callback(self) -> None:
-        """Lockstep: republish an observation nobody answered (a late subscriber, a lost one)."""
-        if self.running and time.monotonic() - self.last_publish > RESEND_PERIOD:
-            self.publish_observation()
+        """Lockstep: republish an observation nobody answered (a late subscriber, a lost one);
+        trip the watchdog once its command is watchdog_timeout late (the base stays still)."""
+        if not self.running or not self._release_first():
+            return
+        now = time.monotonic()
+        timeout = self.get_parameter("watchdog_timeout").value
+        if not self.watchdog_tripped and now - self.waiting_since > timeout:
+            self.watchdog_tripped = True  # the next resend's hsr/episode carries it
+            self.get_logger().warning(
+                f"lockstep: no command on {self.cmd_topic} for step {self.info['step']} within "
+                f"watchdog_timeout ({timeout:g} s): the base stays stopped until one comes"
+            )
+        if now - self.last_publish > RESEND_PERIOD:
+            self.publish_observation(resend=True)
 
     def step(self, action: np.ndarray) -> None:
         self.observation, self.info = self.env.step(action)
@@ -193,12 +249,15 @@ class Sim(Node):
         self.publish_observation()
 
     # --- publishing -----------------------------------------------------------------------
-    def publish_observation(self) -> None:
+    def publish_observation(self, resend: bool = False) -> None:
         """Publish the current observation, all stamped with its sim time.
 
         The image goes first, then the state the expert uses: whoever answers can start
-        while the rest is published (lockstep waits for that answer).
+        while the rest is published (lockstep waits for that answer). `resend`: the same
+        observation again (lockstep), so its command's wait goes on.
         """
+        if not resend:
+            self.waiting_since = time.monotonic()
         obs = self.observation
         self.stamp_ns = self.offset_ns + round(obs.time * 1e9)
         if obs.step == 0:
@@ -242,6 +301,22 @@ class Sim(Node):
         self.last_publish = time.monotonic()
 
     def _episode_status(self):
+        """hsr/episode; with the watchdog tripped, level WARN and a message saying what the
+        base does (its values stay the contract's: no key is added)."""
+        msg = self._status().to_msg()
+        # Real time: a sim nobody has commanded yet is idle, not stalled.
+        heard = self.lockstep or self.command_time > -math.inf
+        if self.watchdog_tripped and self.running and heard:
+            timeout = self.get_parameter("watchdog_timeout").value
+            msg.level = DiagnosticStatus.WARN
+            msg.message = (
+                f"no command on {self.cmd_topic} for {timeout:g} s: "
+                + ("the base stays stopped (lockstep steps only on a command)"
+                   if self.lockstep else "the base is stopped (zero command)")
+            )  # fmt: skip
+        return msg
+
+    def _status(self) -> EpisodeStatus:
         info = self.info
         return EpisodeStatus(
             episode=self.episode,
@@ -254,7 +329,7 @@ class Sim(Node):
             goal_visible=bool(info["goal_visible"]),
             path_clear=bool(info["path_clear"]),
             goal_pixels=int(info["goal_pixels"]),
-        ).to_msg()
+        )
 
     def _make_camera_info(self) -> CameraInfo:
         height, width = self.env.image_size
