@@ -1,13 +1,24 @@
-"""The pretrained trunk: privileged targets, a deterministic tiny build, its cache, its CLI, and
-loading it into the policy (and fitting from it)."""
+"""The pretrained trunk, on both sides of the import layering: dart_trainer.pretrain (config,
+training from given render arrays, the cache that only loads, loading into the policy and
+fitting from it) and dart_bringup.pretrain (privileged targets, renders of the simulator, the
+build on a cache miss, ensure_trunk for the experiment and the screen, the CLI)."""
+
+import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
+from dart_bringup import pretrain as building
+from dart_bringup.config import load_profile
+from dart_bringup.experiment import Experiment
+from dart_bringup.pretrain import build_trunk, ensure_trunk, targets
+from dart_bringup.screen import main as screen_main
 from dart_trainer import pretrain
+from dart_trainer.offline import learner_config
 from dart_trainer.policy_net import PolicyNet
-from dart_trainer.pretrain import TrunkConfig, build_trunk, cached_trunk, targets
+from dart_trainer.pretrain import Renders, TrunkConfig, cached_trunk, train_trunk
 from dart_trainer.training import TrainConfig, fit, predict
 from hsr_sim import model as world
 
@@ -62,7 +73,7 @@ def test_occupancy_marks_exactly_the_cells_objects_stand_in():
 
 
 def test_renders_share_a_layout_per_group_and_draw_base_poses_in_the_ranges():
-    out = pretrain.render(TINY, 8, 0)
+    out = building.render(TINY, 8, 0)
     assert out.images.shape == (8, 128, 128, 3) and out.images.dtype == np.uint8
     low, high = np.array(pretrain.BASE_RANGES).T
     assert np.all((out.base >= low) & (out.base <= high))
@@ -74,7 +85,7 @@ def test_renders_share_a_layout_per_group_and_draw_base_poses_in_the_ranges():
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     cache = tmp_path_factory.mktemp("trunk")
-    return cached_trunk(TINY, cache=cache), cache
+    return cached_trunk(TINY, build=build_trunk, cache=cache), cache
 
 
 def test_a_tiny_build_is_deterministic(tiny):
@@ -95,15 +106,61 @@ def test_the_cache_is_hit_the_second_time_without_rendering(tiny, monkeypatch):
     def no_render(*args, **kwargs):
         raise AssertionError("rendered although the trunk is cached")
 
-    monkeypatch.setattr(pretrain, "render", no_render)
-    again = cached_trunk(TINY, cache=cache)
+    monkeypatch.setattr(building, "render", no_render)
+    again = cached_trunk(TINY, build=build_trunk, cache=cache)
     monkeypatch.setenv(pretrain.ENV_VAR, str(cache))  # the cache dir by environment
-    state = pretrain.pretrained_trunk(TINY)
+    state = pretrain.pretrained_trunk(TINY)  # no build needed: it is cached
     for name, tensor in trunk.state.items():
         assert torch.equal(again.state[name], tensor) and torch.equal(state[name], tensor)
     assert again.metrics == trunk.metrics
+    other = TrunkConfig(images=12, val_images=8, epochs=2, seed=1)
     with pytest.raises(AssertionError, match="rendered"):  # another config: another key
-        cached_trunk(TrunkConfig(images=12, val_images=8, epochs=2, seed=1), cache=cache)
+        cached_trunk(other, build=build_trunk, cache=cache)
+
+
+def test_without_a_build_a_missing_trunk_is_refused_with_the_command_that_builds_it(tmp_path):
+    other = TrunkConfig(images=12, val_images=8, epochs=2, seed=1)
+    with pytest.raises(ValueError, match=rf"trunk '{other.key}': not built yet") as err:
+        cached_trunk(other, cache=tmp_path)
+    assert "`ros2 run dart_bringup pretrain --images 12 --val-images 8 --seed 1 --epochs 2`" in (
+        str(err.value)
+    )
+    assert "--epochs 2` (no flag sets batch_size: call" in pretrain.build_command(TINY)
+    assert pretrain.build_command(TrunkConfig()) == "`ros2 run dart_bringup pretrain`"
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_the_default_key_is_the_one_the_existing_cache_entry_was_built_under():
+    assert TrunkConfig().key == "9ebce6118fb32a47"
+
+
+def synthetic(config: TrunkConfig, n: int, seed: int) -> Renders:
+    """Renders without a simulator: a bright square left (bay 1) or right (bay 0) of centre,
+    offset and occupancy drawn at random."""
+    rng = np.random.default_rng(seed)
+    bay = rng.integers(0, 2, n).astype(np.float32)
+    images = rng.integers(0, 60, (n, *config.image_size, 3), dtype=np.uint8)
+    for i, left in enumerate(bay):
+        images[i, 40:90, 8:56] = 255 if left else 0
+        images[i, 40:90, 72:120] = 0 if left else 255
+    return Renders(images=images, bay=bay,
+                   offset=rng.uniform(-0.3, 0.3, (n, 2)).astype(np.float32),
+                   occupancy=rng.integers(0, 2, (n, config.cells)).astype(np.float32),
+                   base=np.zeros((n, 3)))  # fmt: skip
+
+
+def test_the_trainer_trains_a_trunk_from_given_arrays_and_checks_their_shapes():
+    config = TrunkConfig(images=32, val_images=16, epochs=4, batch_size=16)
+    train, held_out = synthetic(config, 32, 0), synthetic(config, 16, 1)
+    trunk = train_trunk(config, train, held_out)
+    assert trunk.key == config.key and set(trunk.state) == set(PolicyNet(
+        trunk.policy_config()).features.state_dict())  # fmt: skip
+    assert trunk.metrics["bay_accuracy"] >= 0.9 and trunk.metrics["renders"] == 16
+    assert trunk.metrics["train_loss"][-1] < trunk.metrics["train_loss"][0]
+    with pytest.raises(ValueError, match=r"train.occupancy must have shape \(32, 12\)"):
+        train_trunk(config, replace(train, occupancy=train.occupancy[:, :6]), held_out)
+    with pytest.raises(ValueError, match=r"held_out.images must have shape \(16, 128, 128, 3\)"):
+        train_trunk(config, train, synthetic(config, 15, 1))
 
 
 def test_the_key_covers_the_config_and_the_version(monkeypatch):
@@ -155,16 +212,80 @@ def test_fit_starts_from_the_cached_trunk_and_a_frozen_trunk_stays_as_built(tiny
         fit(images, labels, np.repeat(np.arange(4), 6), config, trunk.policy_config())
 
 
+def with_the_default_key(tiny, cache):
+    """A cache holding the tiny trunk's entry under the default config's key."""
+    shutil.copytree(tiny[1] / TINY.key, cache / TrunkConfig().key)
+    return cache
+
+
+def test_the_learner_only_loads_the_default_trunk_and_names_the_command_when_missing(
+    tiny, tmp_path, monkeypatch
+):
+    monkeypatch.setenv(pretrain.ENV_VAR, str(tmp_path))
+    with pytest.raises(ValueError, match=r"trunk '9ebce6118fb32a47': not built yet.*`ros2 run "
+                       r"dart_bringup pretrain`"):  # fmt: skip
+        learner_config("default", False, None)
+    with_the_default_key(tiny, tmp_path)
+    config = learner_config("default", True, None)
+    assert config.trunk == TrunkConfig().key and config.pose_input
+    with pytest.raises(ValueError, match=f"trunk '{TINY.key}': not in the trunk cache"):
+        learner_config(TINY.key, False, None)
+
+
+def test_ensure_trunk_resolves_a_profile_value_building_the_missing_default_once(
+    tiny, tmp_path, monkeypatch, capsys
+):
+    trunk, cache = tiny
+    assert ensure_trunk("") == ""
+    assert ensure_trunk(TINY.key, cache=cache) == TINY.key
+    with pytest.raises(ValueError, match=f"trunk '{'0' * 16}': not in the trunk cache"):
+        ensure_trunk("0" * 16, cache=cache)
+    builds = []
+
+    def build(config, progress=False):  # the tiny trunk stands in for a 3-minute build
+        builds.append(config)
+        return replace(trunk, key=config.key, path=None)
+
+    monkeypatch.setattr(building, "build_trunk", build)
+    assert ensure_trunk("default", cache=tmp_path) == TrunkConfig().key
+    assert builds == [TrunkConfig()] and "is not built yet: building it once" in (
+        capsys.readouterr().out
+    )
+    assert ensure_trunk("default", cache=tmp_path) == TrunkConfig().key and len(builds) == 1
+    loaded = pretrain.load_trunk(TrunkConfig().key, tmp_path)
+    assert all(torch.equal(loaded.state[k], v) for k, v in trunk.state.items())
+
+
+def test_the_experiment_and_the_screen_resolve_the_trunk_once_before_any_episode(
+    tiny, tmp_path, monkeypatch, capsys
+):
+    monkeypatch.setenv(pretrain.ENV_VAR, str(with_the_default_key(tiny, tmp_path / "cache")))
+    profile = load_profile("debug")
+    assert Experiment(profile, tmp_path / "run", log=None).trunk == ""
+    default = profile.override({"trunk": "default"})
+    assert Experiment(default, tmp_path / "run", log=None).trunk == TrunkConfig().key
+    with pytest.raises(ValueError, match=f"trunk '{'0' * 16}': not in the trunk cache"):
+        Experiment(profile.override({"trunk": "0" * 16}), tmp_path / "run", log=None)
+    with pytest.raises(SystemExit):
+        screen_main(["--profile", "debug", "--trunk", "0" * 16, "--out", str(tmp_path / "s")])
+    assert f"trunk '{'0' * 16}': not in the trunk cache" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists() and not (tmp_path / "s").exists()
+
+
 def test_the_cli_builds_then_reads_the_cache_and_prints_the_held_out_accuracies(
     tiny, capsys, tmp_path
 ):
     args = ["--images", "8", "--val-images", "4", "--epochs", "1", "--cache", str(tmp_path)]
-    assert pretrain.main(args) == 0
+    assert building.main(args) == 0
     first = capsys.readouterr().out
     assert "built in" in first and "goal-bay accuracy" in first and "offset error" in first
     assert "occupancy accuracy" in first and "renders:" in first
-    assert pretrain.main(args) == 0
+    assert building.main(args) == 0
     assert "cached in" in capsys.readouterr().out
+    assert pretrain.is_cached(TrunkConfig(images=8, val_images=4, epochs=1).key, tmp_path)
     with pytest.raises(SystemExit):
-        pretrain.main(["--images", "0", "--cache", str(tmp_path)])
+        building.main(["--images", "0", "--cache", str(tmp_path)])
     assert "images must be a positive integer; got 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        building.main(["--threads", "0", "--cache", str(tmp_path)])
+    assert "--threads must be a positive integer; got 0" in capsys.readouterr().err

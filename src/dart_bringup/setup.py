@@ -27,6 +27,7 @@ setup(
             "collect = dart_bringup.collect:main",
             "evaluate = dart_bringup.evaluate:main",
             "experiment = dart_bringup.experiment:main",
+            "pretrain = dart_bringup.pretrain:main",
             "foxglove = dart_bringup.foxglove:main",
             "report = dart_bringup.report:main",
             "screen = dart_bringup.screen:main",

@@ -22,7 +22,6 @@ setup(
             "train = dart_trainer.offline:main",
             "policy = dart_trainer.policy:main",
             "trainer = dart_trainer.trainer:main",
-            "pretrain = dart_trainer.pretrain:main",
         ],
     },
 )

@@ -1,5 +1,6 @@
-"""What the pretrained trunk (dart_trainer.pretrain) and the pose input buy the learner, in one
-process on seed 0's layouts of the HSR protocol (no ROS; a few minutes of one CPU core).
+"""What the pretrained trunk (dart_trainer.pretrain, built by dart_bringup.pretrain when it is
+not cached yet) and the pose input buy the learner, in one process on seed 0's layouts of the
+HSR protocol (no ROS; a few minutes of one CPU core).
 
 1. Goal-bay reading: the policy net (PolicyNet, fit) regresses vy = +-0.1 by the goal's bay;
    its sign on the first image of 200 unseen layouts (eval starts 900000..900199) is the
@@ -20,6 +21,7 @@ import numpy as np
 import torch
 
 from dart_bringup.config import start_seeds
+from dart_bringup.pretrain import build_trunk
 from dart_trainer.policy_net import PolicyConfig, channel_stats
 from dart_trainer.pretrain import TrunkConfig, cached_trunk
 from dart_trainer.training import TrainConfig, fit, predict
@@ -80,7 +82,7 @@ def bay_labels(bays):
 def main():
     torch.set_num_threads(1)
     start = time.perf_counter()
-    trunk = cached_trunk(TrunkConfig())
+    trunk = cached_trunk(TrunkConfig(), build=build_trunk)  # the default: built once, cached
     m = trunk.metrics
     print(f"trunk {trunk.key}: {trunk.config.images} renders, held-out goal-bay accuracy "
           f"{m['bay_accuracy']:.3f}, offset error {m['offset_error_m']:.3f} m, occupancy "

@@ -114,8 +114,9 @@ class Profile:
     # world and policy code in one process, the same outcomes) or "graph" (through the nodes).
     evaluation: str = "graph"
     # The learner (dart_trainer.offline.learner_config): conv layers from scratch (""), from
-    # the pretrained trunk ("default": built once, ~3 min on one core, then cached; or a trunk
-    # cache key), and whether the head also sees the base pose. Shared by every method.
+    # the pretrained trunk ("default": built once, ~3 min on one core, by experiment/screen
+    # (dart_bringup.pretrain.ensure_trunk) or `ros2 run dart_bringup pretrain`, then cached; or
+    # a trunk cache key), and whether the head also sees the base pose. Shared by every method.
     trunk: str = ""
     pose_input: bool = False
     methods: tuple = ("bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b")  # METHODS ids

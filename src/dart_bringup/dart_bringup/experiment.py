@@ -40,6 +40,7 @@ from dart_bringup.graphs import (
     recorded_topics,
 )
 from dart_bringup.launch import free_domain
+from dart_bringup.pretrain import ensure_trunk
 from dart_bringup.report import write_report
 from dart_interface.manifest import read_manifest
 from dart_trainer.dataset import load_session
@@ -58,6 +59,9 @@ class Experiment:
         self.profile, self.out, self.log = profile, Path(out), log
         self.methods = METHODS.select(profile.methods)
         self.results = []
+        # The profile's trunk as a cache key, built here if it is the missing default: every
+        # fit of the run, the trainer node's included, then only loads it.
+        self.trunk = ensure_trunk(profile.trunk)
 
     def session(self, name: str) -> SessionSpec:
         return SessionSpec(self.out / "data", name)
@@ -108,7 +112,7 @@ class Experiment:
                              val_fraction=0.0)  # fmt: skip
         return train_round(
             [s.dir for s in sessions], out, heldout_fraction=heldout, train_config=config,
-            val_sessions=self.val_sessions(seed), trunk=self.profile.trunk,
+            val_sessions=self.val_sessions(seed), trunk=self.trunk,
             pose_input=self.profile.pose_input, **kwargs,
         )  # fmt: skip
 
@@ -209,7 +213,7 @@ class Experiment:
                 "out_dir": str(self.out / "ckpt" / f"{session.name}_trainer"),
                 "heldout_fraction": 0.0,
                 "val_fraction": 0.0,  # as every fit of the protocol: validation demos only
-                "trunk": self.profile.trunk,
+                "trunk": self.trunk,
                 "pose_input": self.profile.pose_input,
                 "epochs": self.profile.epochs,
                 "seed": seed,  # rounds only on dart/trainer/train (no train_after)
@@ -313,9 +317,12 @@ def main(argv=None) -> int:
     if out.exists():
         print(f"experiment: {out} exists already; pass another --out", file=sys.stderr)
         return 2
-    out.mkdir(parents=True)
     started = time.monotonic()
-    experiment = Experiment(profile, out)
+    try:  # resolves the profile's trunk first: a trunk key not in the cache stops here
+        experiment = Experiment(profile, out)
+    except ValueError as err:
+        parser.error(str(err))
+    out.mkdir(parents=True)
     for seed in profile.seeds:
         experiment.run_seed(seed)
     (out / "results.json").write_text(

@@ -30,6 +30,7 @@ from dart_bringup.config import (
     start_seeds,
 )
 from dart_bringup.evaluate import evaluate_model
+from dart_bringup.pretrain import ensure_trunk
 from dart_teleop.noise import NoiseConfig, make_noise_model
 from dart_trainer.dart_math import estimate_sigma
 from dart_trainer.offline import learner_config
@@ -125,8 +126,10 @@ def screen_methods(ids) -> list[Method]:
     return methods
 
 
-def screen_seed(args, profile, methods: list[Method], seed: int) -> dict:
-    """One experiment seed of the protocol: Sigma_hat_1 and each method's numbers."""
+def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | None = None) -> dict:
+    """One experiment seed of the protocol: Sigma_hat_1 and each method's numbers. `trunk`:
+    the learner's trunk key as ensure_trunk resolved it (None: the profile's trunk, loaded)."""
+    trunk = profile.trunk if trunk is None else trunk
     starts = {
         "initial": start_seeds(seed, "initial", profile.demos_initial),
         "more": start_seeds(seed, "more", profile.demos_more),
@@ -161,7 +164,7 @@ def screen_seed(args, profile, methods: list[Method], seed: int) -> dict:
             val = (dv.images, dv.labels, dv.poses)
         fit_ids, heldout = split_episodes(np.unique(d0.episodes), 0.2, seed + 1)
         mask = np.isin(d0.episodes, fit_ids)
-        learner = learner_config(profile.trunk, profile.pose_input, d0.images[mask])
+        learner = learner_config(trunk, profile.pose_input, d0.images[mask])
         model, _ = fit(d0.images[mask], d0.labels[mask], d0.episodes[mask], config, learner,
                        poses=d0.poses[mask], val=val)  # fmt: skip
         sigma_hat = estimate_sigma([
@@ -184,7 +187,7 @@ def screen_seed(args, profile, methods: list[Method], seed: int) -> dict:
                 np.concatenate([d0.labels, d1.labels]),
                 np.concatenate([d0.episodes, d1.episodes + profile.demos_initial]),
                 config,
-                learner_config(profile.trunk, profile.pose_input, images),
+                learner_config(trunk, profile.pose_input, images),
                 poses=np.concatenate([d0.poses, d1.poses]),
                 val=val,
             )
@@ -272,7 +275,11 @@ def main(argv=None) -> int:
     except ConfigError as err:
         parser_.error(str(err))
     start = time.monotonic()
-    runs = [screen_seed(args, profile, methods, seed) for seed in profile.seeds]
+    try:  # once, before any episode: the default trunk is built here if it is missing
+        trunk = ensure_trunk(profile.trunk)
+    except ValueError as err:
+        parser_.error(str(err))
+    runs = [screen_seed(args, profile, methods, seed, trunk) for seed in profile.seeds]
     print(f"\n{vars(args)}\n{profile}\n{'method':<16} {'success':>10} {'95% interval':>14}")
     for method in methods:
         k = sum(r["methods"][method.id]["successes"] for r in runs)

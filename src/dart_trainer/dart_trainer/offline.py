@@ -51,14 +51,17 @@ def learner_config(trunk: str, pose_input: bool, images) -> PolicyConfig | None:
     """The PolicyConfig of a learner choice; None: fit's default (from scratch, no pose).
 
     trunk "" learns the conv layers from scratch; "default" starts them from the default
-    TrunkConfig's pretrained trunk (dart_trainer.pretrain: built once, about 3 minutes on one
-    core, then cached); any other value is a trunk's cache key. pose_input feeds the base pose
-    to the head. `images` (the fitted ones) give the default normalisation without a trunk.
+    TrunkConfig's pretrained trunk, any other value from the trunk of that cache key
+    (dart_trainer.pretrain). A trunk is only loaded here, never built: one not in the cache
+    is a ValueError naming `trunk` and the command that builds it (`ros2 run dart_bringup
+    pretrain`; the experiment and the screen build the default one themselves). pose_input
+    feeds the base pose to the head. `images` (the fitted ones) give the default
+    normalisation without a trunk.
     """
     if trunk:
-        from dart_trainer.pretrain import cached_trunk, load_trunk
+        from dart_trainer.pretrain import TrunkConfig, cached_trunk, load_trunk
 
-        loaded = cached_trunk() if trunk == "default" else load_trunk(trunk)
+        loaded = cached_trunk(TrunkConfig()) if trunk == "default" else load_trunk(trunk)
         return loaded.policy_config(pose_input=pose_input)
     if not pose_input:
         return None
@@ -226,8 +229,8 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--trunk",
         default="",
-        help="start the conv layers from a pretrained trunk: 'default' (built once, ~3 min, "
-        "then cached) or a trunk cache key (ros2 run dart_trainer pretrain); default: none",
+        help="start the conv layers from a pretrained trunk: 'default' or a trunk cache key, "
+        "built beforehand with ros2 run dart_bringup pretrain; default: none",
     )
     parser.add_argument(
         "--pose-input", action="store_true", help="feed the base pose to the policy's head"

@@ -1,39 +1,46 @@
-"""A pretrained convolutional trunk for the image policy, from privileged sim state alone.
+"""A pretrained convolutional trunk for the image policy: its config, net, training and cache.
 
 The paper's learner started from ImageNet VGG16 features; none can be downloaded here, so the
 trunk is pretrained on the project's own MuJoCo world instead. Plenty of head-camera images
-(128x128, as the protocol) are rendered from random task layouts (hsr_sim.task.ClutterTask,
-the same sampler as the episodes) seen from random base poses, and the conv layers of
-PolicyNet (identical shapes, so the weights load into its `features`) are trained, with
-auxiliary heads, to read three privileged targets from each image:
+(128x128, as the protocol) of random task layouts seen from random base poses, and the conv
+layers of PolicyNet (identical shapes, so the weights load into its `features`) are trained,
+with auxiliary heads, to read three privileged targets from each image:
 
   bay        the goal's bay: 1 left (y >= 0, left of the divider seen from the robot), 0 right
   offset     goal minus fingertips (x, y) in the base frame, m (the expert's GRIPPER_OFFSET)
   occupancy  which cells of a rows x cols grid over the shelf board an object's footprint
              overlaps (depth rows from the front edge, columns from the right wall)
 
+The trainer learns from data, never from the simulator (tests/test_imports.py), so this module
+holds what needs none: TrunkConfig, TrunkNet, `train_trunk` from given render arrays
+(Renders), the cache and loading into PolicyNet. Rendering the layouts (hsr_sim's ClutterTask
+sampler, the same as the episodes') and computing their targets is dart_bringup.pretrain's,
+the package that may import both; so is the CLI that builds a trunk, and `ensure_trunk`, which
+builds the default one for the experiment and the screen when it is missing. Here a trunk is
+only ever loaded: `cached_trunk(config)` without a `build` refuses a missing one and names the
+command that builds it.
+
 No method's demonstrations or expert actions are used. Base poses are drawn uniformly from
 BASE_RANGES, wider than the task's START_RANGES: 12 expert episodes (clean and noisy) span
 base x -0.11..0.33 m, y -0.59..0.35 m, theta -0.09..0.08 rad, so the trunk sees that region
-with a margin of 5-15 cm and 0.15 rad, the states a drifting policy visits. Layouts are fresh
-(objects at rest where the sampler put them; no pushing is simulated).
+with a margin of 5-15 cm and 0.15 rad, the states a drifting policy visits.
 
 Training is seeded and deterministic on the CPU (training._deterministic); the renders come
 from their own generator streams ([STREAM, seed, 0] for training, [STREAM, seed, 1] for the
 held-out renders, never an episode's integer seed). The result is cached under
 `<cache>/<key>/` (trunk.pt: the features' state dict; trunk.json: config, normalisation,
-held-out metrics, timings), keyed by a hash of the config and VERSION, computed once and
-loaded thereafter. The cache directory: the argument, else $DART_TRUNK_CACHE, else
+held-out metrics, timings), keyed by a hash of the config and VERSION (bump it when the
+rendering or targets in dart_bringup.pretrain, or the training here, change), computed once
+and loaded thereafter. The cache directory: the argument, else $DART_TRUNK_CACHE, else
 ~/.cache/dart_teleop/trunk/.
 
-    trunk = cached_trunk(TrunkConfig())            # builds or loads
+    ros2 run dart_bringup pretrain --images 24000 --seed 0    # build (and cache) it once
+
+    trunk = cached_trunk(TrunkConfig())            # loads; ValueError when not built
     config = trunk.policy_config(pose_input=True)  # PolicyConfig(trunk=trunk.key, ...)
     model, report = fit(images, labels, episodes, policy_config=config, poses=poses)
-
-    ros2 run dart_trainer pretrain --images 24000 --seed 0
 """
 
-import argparse
 import hashlib
 import json
 import os
@@ -53,21 +60,21 @@ from dart_trainer.training import _deterministic, preload
 
 __all__ = [
     "BASE_RANGES",
+    "ENV_VAR",
+    "STREAM",
     "VERSION",
     "Renders",
     "Trunk",
     "TrunkConfig",
     "TrunkNet",
-    "build_trunk",
+    "build_command",
     "cache_dir",
     "cached_trunk",
-    "hand_to_goal",
+    "is_cached",
     "load_trunk",
-    "main",
-    "occupancy",
     "pretrained_trunk",
-    "render",
-    "targets",
+    "save_trunk",
+    "train_trunk",
 ]
 
 VERSION = 1  # bump when rendering, targets or training change: old cache entries go unused
@@ -145,100 +152,20 @@ class TrunkConfig:
         return self.grid[0] * self.grid[1]
 
 
-# ---- targets ----
-
-
-def hand_to_goal(base_pose, goal_xy) -> np.ndarray:
-    """Goal centre minus fingertips (x, y) in the base frame, m; the fingertips at the
-    expert's GRIPPER_OFFSET from the base."""
-    from hsr_sim import model as world
-
-    x, y, theta = (float(v) for v in base_pose)
-    rotation = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
-    return rotation.T @ (np.asarray(goal_xy, dtype=np.float64) - (x, y)) - world.GRIPPER_OFFSET
-
-
-def occupancy(object_poses, grid=(2, 6)) -> np.ndarray:
-    """(rows * cols,) 0/1, row-major: cell (row, col) covers x in SHELF_X0 + DEPTH * [row,
-    row + 1] / rows and y in -WIDTH / 2 + WIDTH * [col, col + 1] / cols (col 0 at the right
-    wall); 1 when the footprint of an object on the shelf overlaps it."""
-    from hsr_sim import geometry
-    from hsr_sim import model as world
-    from hsr_sim.task import object_footprint, on_shelf
-
-    regions = [
-        object_footprint(name, pose)
-        for name, pose in zip(world.OBJECT_NAMES, np.asarray(object_poses), strict=True)
-        if on_shelf(pose)
-    ]
-    rows, cols = grid
-    depth, width = world.SHELF_DEPTH / rows, world.SHELF_WIDTH / cols
-    cells = np.zeros(rows * cols, dtype=np.float32)
-    for r in range(rows):
-        x0 = world.SHELF_X0 + r * depth
-        for c in range(cols):
-            y_mid = -world.SHELF_WIDTH / 2 + (c + 0.5) * width
-            cell = geometry.rectangle((x0, y_mid), (x0 + depth, y_mid), width)
-            cells[r * cols + c] = any(geometry.overlaps(cell, region) for region in regions)
-    return cells
-
-
-def targets(base_pose, object_poses, grid=(2, 6)) -> tuple[int, np.ndarray, np.ndarray]:
-    """(bay, offset (2,), occupancy (rows * cols,)) for base pose [x, y, theta] and object
-    poses (N, 7), goal first in the order of hsr_sim.model.OBJECT_NAMES. bay 1: the goal
-    stands left of the divider (y >= 0), 0: right."""
-    poses = np.asarray(object_poses, dtype=np.float64)
-    return int(poses[0, 1] >= 0), hand_to_goal(base_pose, poses[0, :2]), occupancy(poses, grid)
-
-
-# ---- rendering ----
+# ---- the training data ----
 
 
 @dataclass
 class Renders:
+    """Head-camera renders and their privileged targets, as dart_bringup.pretrain.render
+    makes them from the simulator; any arrays of these shapes train a trunk."""
+
     images: np.ndarray  # (n, H, W, 3) uint8
     bay: np.ndarray  # (n,) float32 0/1
     offset: np.ndarray  # (n, 2) float32, m
     occupancy: np.ndarray  # (n, cells) float32 0/1
     base: np.ndarray  # (n, 3) base poses
-    seconds: float = 0.0
-
-
-def render(config: TrunkConfig, count: int, split: int, *, progress: bool = False) -> Renders:
-    """`count` renders with their targets. Layouts come from ClutterTask's sampler seeded
-    [STREAM, seed, split]; base poses, uniform in config.base_ranges, from
-    [STREAM, seed, split, 1]; poses_per_layout renders per layout."""
-    from hsr_sim.env import HsrClutterEnv
-
-    start = time.perf_counter()
-    height, width = config.image_size
-    out = Renders(
-        images=np.empty((count, height, width, 3), dtype=np.uint8),
-        bay=np.empty(count, dtype=np.float32),
-        offset=np.empty((count, 2), dtype=np.float32),
-        occupancy=np.empty((count, config.cells), dtype=np.float32),
-        base=np.empty((count, 3)),
-    )
-    low, high = np.array(config.base_ranges).T
-    with HsrClutterEnv(image_width=width, image_height=height) as env:
-        physics, task = env.physics, env.task
-        task.seed([STREAM, config.seed, split])
-        pose_rng = np.random.default_rng([STREAM, config.seed, split, 1])
-        for i in range(count):
-            if i % config.poses_per_layout == 0:
-                task.initialize_episode(physics)
-                objects = physics.object_poses()
-                bay, _, cells = targets(physics.base_pose(), objects, config.grid)
-            out.base[i] = pose_rng.uniform(low, high)
-            physics.set_base_pose(out.base[i])
-            physics.forward()
-            out.images[i] = env.camera.rgb()
-            out.bay[i], out.occupancy[i] = bay, cells
-            out.offset[i] = hand_to_goal(out.base[i], objects[0, :2])
-            if progress and (i + 1) % 4000 == 0:
-                print(f"  rendered {i + 1}/{count}", flush=True)
-    out.seconds = time.perf_counter() - start
-    return out
+    seconds: float = 0.0  # how long rendering took
 
 
 # ---- the net ----
@@ -330,19 +257,39 @@ def cache_dir(path=None) -> Path:
     return Path(chosen).expanduser()
 
 
-def build_trunk(config: TrunkConfig, *, progress: bool = False) -> Trunk:
-    """Render, train and evaluate a trunk (no cache)."""
-    if progress:
-        print(f"rendering {config.images} + {config.val_images} images", flush=True)
-    train = render(config, config.images, 0, progress=progress)
-    held_out = render(config, config.val_images, 1)
+def _check_renders(renders: Renders, config: TrunkConfig, name: str, n: int) -> None:
+    """ValueError naming the array of `renders` that is not what `config` describes."""
+    height, width = config.image_size
+    shapes = {"images": (n, height, width, 3), "bay": (n,), "offset": (n, 2),
+              "occupancy": (n, config.cells)}  # fmt: skip
+    for field_, shape in shapes.items():
+        value = np.asarray(getattr(renders, field_))
+        if value.shape != shape:
+            raise ValueError(
+                f"{name}.{field_} must have shape {shape} (config image_size "
+                f"{config.image_size}, grid {config.grid}); got {value.shape}"
+            )
+    if renders.images.dtype != np.uint8:
+        raise ValueError(f"{name}.images must be uint8; got {renders.images.dtype}")
+
+
+def train_trunk(
+    config: TrunkConfig, train: Renders, held_out: Renders, *, progress: bool = False
+) -> Trunk:
+    """Train and evaluate the trunk of `config` on given renders (no cache, no simulator):
+    config.images training and config.val_images held-out ones (the key says so), the
+    normalisation from `train`'s images, config.epochs of AdamW in an order drawn from
+    [STREAM, seed, 2], the printed accuracies on `held_out`."""
+    _check_renders(train, config, "train", config.images)
+    _check_renders(held_out, config, "held_out", config.val_images)
     mean, std = channel_stats(train.images[:: max(1, len(train.images) // 2000)])
     policy = PolicyConfig(image_size=config.image_size, input_size=config.input_size,
                           channels=config.channels, mean=mean, std=std)  # fmt: skip
     start = time.perf_counter()
     x = preload(train.images, policy)
     x_val = preload(held_out.images, policy)
-    y = [torch.from_numpy(a) for a in (train.bay, train.offset, train.occupancy)]
+    y = [torch.from_numpy(np.asarray(a, dtype=np.float32))
+         for a in (train.bay, train.offset, train.occupancy)]  # fmt: skip
     order_rng = np.random.default_rng([STREAM, config.seed, 2])
     losses = []
     with _deterministic(config.seed):
@@ -365,10 +312,11 @@ def build_trunk(config: TrunkConfig, *, progress: bool = False) -> Trunk:
                 print(f"  epoch {epoch + 1}/{config.epochs}: loss {losses[-1]:.4f}", flush=True)
     train_s = time.perf_counter() - start
     metrics = _metrics(net, x_val, held_out)
+    render_s = train.seconds + held_out.seconds
     metrics.update(
         train_loss=losses,
-        render_s=train.seconds + held_out.seconds,
-        renders_per_s=(config.images + config.val_images) / (train.seconds + held_out.seconds),
+        render_s=render_s,
+        renders_per_s=(config.images + config.val_images) / render_s if render_s > 0 else None,
         train_s=train_s,
         threads=torch.get_num_threads(),
     )
@@ -395,13 +343,37 @@ def _save(trunk: Trunk, directory: Path) -> Path:
     return directory
 
 
-def load_trunk(key: str, cache: str | os.PathLike | None = None) -> Trunk:
-    """The cached trunk of `key`; ValueError naming the path when it is not there."""
+def save_trunk(trunk: Trunk, cache: str | os.PathLike | None = None) -> Trunk:
+    """Cache `trunk` under its key (an entry already there is kept) and load it back."""
+    return load_trunk(trunk.key, _save(trunk, cache_dir(cache) / trunk.key).parent)
+
+
+def is_cached(key: str, cache: str | os.PathLike | None = None) -> bool:
     directory = cache_dir(cache) / str(key)
-    if not (directory / WEIGHTS).is_file() or not (directory / META).is_file():
+    return (directory / WEIGHTS).is_file() and (directory / META).is_file()
+
+
+def build_command(config: TrunkConfig) -> str:
+    """The CLI command that builds `config`'s trunk (the flags that differ from the default)."""
+    mine, default = config.to_dict(), TrunkConfig().to_dict()
+    differ = [name for name in mine if mine[name] != default[name]]
+    flagged = ("images", "val_images", "epochs", "seed")  # dart_bringup.pretrain's flags
+    flags = "".join(f" --{n.replace('_', '-')} {mine[n]}" for n in differ if n in flagged)
+    rest = [n for n in differ if n not in flagged]
+    command = f"`ros2 run dart_bringup pretrain{flags}`"
+    if rest:
+        command += f" (no flag sets {', '.join(rest)}: call dart_bringup.pretrain.build_trunk)"
+    return command
+
+
+def load_trunk(key: str, cache: str | os.PathLike | None = None) -> Trunk:
+    """The cached trunk of `key`; ValueError naming the field and the path when it is not
+    there."""
+    directory = cache_dir(cache) / str(key)
+    if not is_cached(key, cache):
         raise ValueError(
             f"trunk {key!r}: not in the trunk cache {directory.parent} (build it with "
-            f"`ros2 run dart_trainer pretrain` and the same settings, or point "
+            f"`ros2 run dart_bringup pretrain` and the same settings, or point "
             f"{ENV_VAR} at the cache that holds it)"
         )
     meta = json.loads((directory / META).read_text())
@@ -412,59 +384,27 @@ def load_trunk(key: str, cache: str | os.PathLike | None = None) -> Trunk:
 
 
 def cached_trunk(
-    config: TrunkConfig | None = None, *, cache: str | os.PathLike | None = None,
-    progress: bool = False,
-) -> Trunk:  # fmt: skip
-    """The trunk of `config` from the cache, built and cached the first time."""
+    config: TrunkConfig | None = None, *, build=None, cache: str | os.PathLike | None = None
+) -> Trunk:
+    """The trunk of `config` (default: TrunkConfig()) from the cache. On a miss, `build(config)`
+    makes it (dart_bringup.pretrain.build_trunk renders and trains) and it is cached; without
+    `build`, ValueError naming the field `trunk`, its key and the command that builds it."""
     config = TrunkConfig() if config is None else config
-    directory = cache_dir(cache) / config.key
-    if (directory / WEIGHTS).is_file():
+    if is_cached(config.key, cache):
         return load_trunk(config.key, cache)
-    trunk = build_trunk(config, progress=progress)
-    return load_trunk(trunk.key, _save(trunk, directory).parent)
+    if build is None:
+        raise ValueError(
+            f"trunk {config.key!r}: not built yet (not in the trunk cache {cache_dir(cache)}); "
+            f"build it once with {build_command(config)}, or point {ENV_VAR} at the cache "
+            f"that holds it"
+        )
+    trunk = build(config)
+    if not isinstance(trunk, Trunk) or trunk.key != config.key:
+        raise ValueError(f"build({config.key!r}) must return that config's Trunk; got "
+                         f"{getattr(trunk, 'key', trunk)!r}")  # fmt: skip
+    return save_trunk(trunk, cache)
 
 
-def pretrained_trunk(config: TrunkConfig | None = None, *, cache=None) -> dict:
-    """The features' state dict of `config`'s trunk (cached_trunk(config).state)."""
-    return cached_trunk(config, cache=cache).state
-
-
-# ---- the CLI ----
-
-
-def main(args=None) -> int:
-    defaults = TrunkConfig()
-    parser = argparse.ArgumentParser(prog="pretrain", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--images", type=int, default=defaults.images, help="training renders")
-    parser.add_argument("--val-images", type=int, default=defaults.val_images)
-    parser.add_argument("--epochs", type=int, default=defaults.epochs)
-    parser.add_argument("--seed", type=int, default=defaults.seed)
-    parser.add_argument("--cache", default=None, help=f"cache directory (default ${ENV_VAR} "
-                        f"or {DEFAULT_CACHE})")  # fmt: skip
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
-    ns = parser.parse_args(args)
-    try:
-        config = TrunkConfig(images=ns.images, val_images=ns.val_images, epochs=ns.epochs,
-                             seed=ns.seed)  # fmt: skip
-        if ns.threads is not None:
-            _positive("--threads", ns.threads)
-            torch.set_num_threads(ns.threads)
-    except ValueError as err:
-        parser.error(str(err))
-    start = time.perf_counter()
-    hit = (cache_dir(ns.cache) / config.key / WEIGHTS).is_file()
-    trunk = cached_trunk(config, cache=ns.cache, progress=True)
-    m = trunk.metrics
-    print(f"trunk {trunk.key} at {trunk.path} ({'cached' if hit else 'built'} in "
-          f"{time.perf_counter() - start:.1f} s)")  # fmt: skip
-    print(f"  renders: {m['renders_per_s']:.0f}/s ({m['render_s']:.1f} s); training "
-          f"{m['train_s']:.1f} s on {m['threads']} thread(s)")  # fmt: skip
-    print(f"  held-out ({m['renders']} renders of other layouts): goal-bay accuracy "
-          f"{m['bay_accuracy']:.3f}, offset error {m['offset_error_m']:.3f} m (median "
-          f"{m['offset_error_median_m']:.3f}), occupancy accuracy {m['occupancy_accuracy']:.3f} "
-          f"(majority {m['occupancy_base_rate']:.3f})")  # fmt: skip
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+def pretrained_trunk(config: TrunkConfig | None = None, *, build=None, cache=None) -> dict:
+    """The features' state dict of `config`'s trunk (cached_trunk(config, ...).state)."""
+    return cached_trunk(config, build=build, cache=cache).state

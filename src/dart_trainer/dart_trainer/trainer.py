@@ -47,8 +47,9 @@ PARAMS = (
               "(never trained on); unset: early stopping on 20% of the fitted episodes"),
     ParamSpec("val_fraction", 0.2, "without val_sessions: fitted episodes held out for early "
               "stopping; 0: none, every epoch", low=0.0, high=0.9),
-    ParamSpec("trunk", "", "conv layers from a pretrained trunk: 'default' or a cache key "
-              "(dart_trainer pretrain); '': from scratch"),
+    ParamSpec("trunk", "", "conv layers from a pretrained trunk: 'default' or a cache key, "
+              "built with `ros2 run dart_bringup pretrain` (a round with a trunk that is not "
+              "built fails naming that command); '': from scratch"),
     ParamSpec("pose_input", False, "feed the base pose (hsr/joint_states) to the head"),
     ParamSpec("epochs", 30, "most training epochs", low=1, high=100_000),
     ParamSpec("seed", 0, "training seed", low=0, high=2**31 - 1),
