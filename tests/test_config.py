@@ -4,6 +4,7 @@ scheme for the graph experiment and the in-process screen."""
 import subprocess
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import yaml
 
@@ -186,3 +187,10 @@ def test_the_supervisor_is_a_profile_field_the_experiment_hands_to_its_teleop(tm
         load_profile("debug").override({"supervisor": "keyboard"})
     with pytest.raises(ConfigError, match="supervisor_params apply to the simulated"):
         load_profile("debug").override({"supervisor_params": {"reaction_delay": 0.4}})
+
+
+def test_a_methods_intended_noise_is_what_its_noise_model_adds():
+    sigma_hat = np.diag([1e-3, 4e-3, 1e-3])
+    np.testing.assert_allclose(METHODS["dart3"].intended(sigma_hat), 3 * sigma_hat)
+    np.testing.assert_allclose(METHODS["isotropic"].intended(sigma_hat), 6e-3 * np.eye(3))
+    np.testing.assert_allclose(METHODS["bc"].intended(sigma_hat), np.zeros((3, 3)))

@@ -228,6 +228,12 @@ class Method:
             return [0.0] * 9
         return (self.alpha * np.asarray(sigma_hat, dtype=float)).ravel().tolist()
 
+    def intended(self, sigma_hat) -> np.ndarray:
+        """The 3x3 covariance this method's noise model means to add (before the clip): its
+        Sigma, or for isotropic tr(Sigma)/3 I (dart_teleop.noise)."""
+        sigma = np.reshape(self.sigma(sigma_hat), (3, 3))
+        return np.trace(sigma) / 3 * np.eye(3) if self.mode == "isotropic" else sigma
+
     @property
     def needs_policy(self) -> bool:
         """Whether collection runs the learned policy in the loop (only a graph can)."""

@@ -255,6 +255,7 @@ class Experiment:
             "collect_wall_s": wall1,
             "sigma_hat": round1.sigma_hat,
             "sigma": sigma,
+            "sigma_intended": method.intended(round1.sigma_hat).ravel().tolist(),
             "sigma_realised": realised.ravel().tolist(),
             "realised_fraction": (
                 float(np.trace(realised) / np.trace(np.reshape(sigma, (3, 3))))

@@ -121,7 +121,8 @@ def _noise_table(results: list) -> list[str]:
         return []  # results of an older version: not recorded
     lines = [
         "",
-        "Noise in the methods' demonstrations, intended (alpha Sigma_hat_1) against realised "
+        "Noise in the methods' demonstrations, intended (alpha Sigma_hat_1; isotropic: its trace "
+        "spread over the axes) against realised "
         "(executed - label after the clip; DAgger: the robot's deviations), mean over seeds:",
         "",
         "| method | intended std vx, vy, wz | realised std vx, vy, wz | realised / intended "
@@ -130,7 +131,9 @@ def _noise_table(results: list) -> list[str]:
     ]
     for method in dict.fromkeys(r["method"] for r in results):
         mine = [r for r in results if r["method"] == method]
-        intended = np.mean([np.reshape(r["sigma"], (3, 3)) for r in mine], axis=0)
+        intended = np.mean(
+            [np.reshape(r.get("sigma_intended", r["sigma"]), (3, 3)) for r in mine], axis=0
+        )
         realised = np.mean([np.reshape(r["sigma_realised"], (3, 3)) for r in mine], axis=0)
         fractions = [r["realised_fraction"] for r in mine if r["realised_fraction"] is not None]
 

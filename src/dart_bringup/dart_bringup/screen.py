@@ -196,7 +196,7 @@ def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | No
             # As the experiment: the validation loss, or the training loss without validation.
             sup_loss = report.best_val_loss
             sup_loss = report.train_loss[report.best_epoch] if sup_loss is None else sup_loss
-            intended = np.reshape(method.sigma(sigma_hat), (3, 3))
+            intended = method.intended(sigma_hat)
             noise = realised(d1.labels, d1.executed)
             fraction = np.trace(noise) / np.trace(intended) if np.trace(intended) > 0 else None
             supervised = d1.successes
@@ -207,7 +207,8 @@ def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | No
                 "robot_loss": robot_loss,
                 "best_epoch": report.best_epoch,
                 "epochs_run": report.epochs_run,
-                "sigma": intended.tolist(),
+                "sigma": np.reshape(method.sigma(sigma_hat), (3, 3)).tolist(),
+                "sigma_intended": intended.tolist(),
                 "sigma_realised": noise.tolist(),
                 "realised_fraction": fraction,
                 "eval_starts": evaluation.starts,
