@@ -9,7 +9,6 @@ import pytest
 import yaml
 
 from dart_bringup import experiment, screen
-from dart_trainer.stats import wilson_interval
 from dart_bringup.config import (
     CONFIG_DIR,
     METHODS,
@@ -22,6 +21,7 @@ from dart_bringup.config import (
     seeds_of,
     start_seeds,
 )
+from dart_trainer.stats import wilson_interval
 
 
 def test_the_shipped_profiles_keep_their_sizes():
