@@ -9,6 +9,7 @@ from dart_trainer.dart_math import (
     estimate_sigma,
     expected_deviation,
     noise_scale,
+    realised_covariance,
     relative_alpha,
     scale_sigma,
 )
@@ -102,3 +103,11 @@ def test_epsilon_hat_is_the_disagreement_rate():
     c = np.array([[0, 0, 1.0], [0, 0, 1.0]])
     d = np.array([[1.0, 0, 0], [0, 0, 1.0]])  # 1 of 2
     assert estimate_epsilon([(b, a), (d, c)]) == pytest.approx(0.5 * (1 / 4 + 1 / 2))
+
+
+def test_the_realised_covariance_is_of_executed_minus_label_over_finite_frames():
+    labels = np.zeros((4, 3))
+    executed = np.array([[0.1, 0, 0], [-0.1, 0, 0], [0, 0.2, 0], [np.nan, 0, 0]])
+    realised = realised_covariance(labels, executed)
+    np.testing.assert_allclose(realised, np.diag([0.02 / 3, 0.04 / 3, 0.0]))
+    np.testing.assert_array_equal(realised_covariance(labels, labels), np.zeros((3, 3)))

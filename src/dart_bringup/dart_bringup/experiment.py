@@ -43,6 +43,7 @@ from dart_bringup.launch import free_domain
 from dart_bringup.pretrain import ensure_trunk
 from dart_bringup.report import write_report
 from dart_interface.manifest import read_manifest
+from dart_trainer.dart_math import realised_covariance
 from dart_trainer.dataset import load_session
 from dart_trainer.offline import RoundResult, train_round
 from dart_trainer.training import TrainConfig
@@ -238,7 +239,8 @@ class Experiment:
             sigma_history=[np.reshape(sigma, (3, 3))],
         )
         train_wall.append(final.train_wall_s)
-        realised = realised_covariance(session.dir)
+        recorded = load_session(session.dir)
+        realised = realised_covariance(recorded.labels, recorded.executed)
         return {
             "method": method.label,
             "method_id": method.id,
@@ -278,15 +280,6 @@ class Experiment:
             train_wall.append(round_json["train_wall_s"])
 
         return after
-
-
-def realised_covariance(session_dir: Path) -> np.ndarray:
-    """E[(u - pi*)(u - pi*)^T] over a session's frames: the noise its demonstrations really
-    had after the clip (DAgger: the robot's deviations from the labels)."""
-    data = load_session(session_dir)
-    rows = np.all(np.isfinite(data.executed), axis=1) & np.all(np.isfinite(data.labels), axis=1)
-    deviation = (data.executed - data.labels)[rows].astype(float)
-    return deviation.T @ deviation / max(1, len(deviation))
 
 
 def results_json(name: str, profile: Profile, results: list) -> dict:

@@ -32,7 +32,7 @@ from dart_bringup.config import (
 from dart_bringup.evaluate import evaluate_model
 from dart_bringup.pretrain import ensure_trunk
 from dart_teleop.noise import NoiseConfig, make_noise_model
-from dart_trainer.dart_math import estimate_sigma
+from dart_trainer.dart_math import estimate_sigma, realised_covariance
 from dart_trainer.offline import learner_config
 from dart_trainer.stats import wilson_interval
 from dart_trainer.training import TrainConfig, fit, predict, split_episodes
@@ -103,12 +103,6 @@ class Supervisor:
 
 
 PERSON_PARAMS = ("reaction_delay", "update_rate", "imprecision")
-
-
-def realised(labels, executed) -> np.ndarray:
-    """E[(u - pi*)(u - pi*)^T]: the noise the demonstrations had after the clip."""
-    deviation = np.asarray(executed, dtype=float) - np.asarray(labels, dtype=float)
-    return deviation.T @ deviation / max(1, len(deviation))
 
 
 def noise_for(method: Method, sigma_hat: np.ndarray):
@@ -197,7 +191,7 @@ def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | No
             sup_loss = report.best_val_loss
             sup_loss = report.train_loss[report.best_epoch] if sup_loss is None else sup_loss
             intended = method.intended(sigma_hat)
-            noise = realised(d1.labels, d1.executed)
+            noise = realised_covariance(d1.labels, d1.executed)
             fraction = np.trace(noise) / np.trace(intended) if np.trace(intended) > 0 else None
             supervised = d1.successes
             out["methods"][method.id] = {

@@ -23,6 +23,7 @@ __all__ = [
     "estimate_sigma",
     "expected_deviation",
     "noise_scale",
+    "realised_covariance",
     "relative_alpha",
     "scale_sigma",
 ]
@@ -50,6 +51,14 @@ def estimate_sigma(trajectories: Iterable) -> np.ndarray:
         error = predicted - label
         per_trajectory.append(error.T @ error / len(error))
     return validate_sigma(np.mean(per_trajectory, axis=0), dim=per_trajectory[0].shape[0])
+
+
+def realised_covariance(labels, executed) -> np.ndarray:
+    """E[(u - pi*)(u - pi*)^T] over the frames where both are finite: the noise demonstrations
+    really had after the clip (DAgger: the robot's deviations from the labels)."""
+    deviation = np.asarray(executed, dtype=float) - np.asarray(labels, dtype=float)
+    deviation = deviation[np.all(np.isfinite(deviation), axis=1)]
+    return deviation.T @ deviation / max(1, len(deviation))
 
 
 def estimate_epsilon(trajectories: Iterable) -> float:
