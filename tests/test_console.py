@@ -262,6 +262,20 @@ async def _socket_checks(base: str, origin: str) -> dict:
             out["bad key"] = await reply_to(json.dumps({"type": "episode", "key": "reboot"}))
             out["binary"] = await reply_to(b"\x00\x01", binary=True)
             out["oversize"] = await reply_to(json.dumps({"type": "keys", "held": ["i"] * 2000}))
+
+            # The episode keys reach only subscriptions the console's key writer has matched on
+            # its own side (the probe seeing the console's writer is the other side, matched
+            # apart): a key sent sooner is lost, as 'discard' once was. Its state says when.
+            async def state_where(predicate):
+                while True:
+                    msg = await ws.receive(timeout=10)
+                    if msg.type == aiohttp.WSMsgType.TEXT:
+                        data = json.loads(msg.data)
+                        if data["type"] == "state" and predicate(data["console"]):
+                            return data["console"]
+
+            ready = state_where(lambda console: console["listeners"]["keys"] >= 1)
+            out["listeners"] = (await asyncio.wait_for(ready, 30))["listeners"]
             # Still connected and served. A gamepad (standard layout, raw Gamepad API values):
             # LB held and the left stick up is forward at half speed; B (button 1) discards.
             pad = {"type": "gamepad", "axes": [0, -1, 0, 0], "buttons": [0, 0, 0, 0, 1]}
@@ -337,6 +351,7 @@ def test_off_loopback_needs_the_token_and_bad_input_is_refused(tmp_path, domain,
         assert out["binary"]["field"] == "message"
         assert out["oversize"]["field"] == "message" and "2048" in out["oversize"]["message"]
         assert out["open"] and out["stale input"].startswith("page silent")
+        assert out["listeners"] == {"keys": 1, "command": 1}, out  # the probe's, on each
         probe.spin_until(lambda: "next" in probe.keys, 10)
         assert probe.keys == ["discard", "next"]
         pad = [i for i, (_, a) in enumerate(probe.console) if np.allclose(a, [0.1, 0, 0])]

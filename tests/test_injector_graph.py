@@ -151,3 +151,42 @@ def test_invalid_start_up_parameters_exit_with_the_reason(domain):
         )
         assert run.returncode == 2, run.stderr
         assert "invalid start-up parameters" in run.stderr and reason in run.stderr, run.stderr
+
+
+def test_the_first_commands_wait_for_their_listeners_and_a_miscount_times_out(
+    domain, probe, tmp_path
+):
+    """wait_for_subscribers: held until hsr/cmd_vel has that many matches on the injector's
+    own side, then sent in order; a count never reached gives up after MATCH_TIMEOUT."""
+    sent = np.array([[0.01 * i, 0.0, 0.0] for i in range(1, 6)])
+    params = {"mode": "none", "wait_for_subscribers": 2}
+    (tmp_path / "a").mkdir()
+    with NodeProcess("dart_teleop", "injector", params, domain=domain,
+                     log_dir=tmp_path / "a") as node:  # fmt: skip
+        probe.wait_for_injector()
+        assert node.wait_for_log("hsr/cmd_vel: 1 matched subscriptions (was 0)"), node.log()
+        stamps = [probe.send(label) for label in sent]
+        probe.spin_for(1.5)
+        assert probe.executed == {}, "held while only the probe listens"
+        second = []
+        probe.node.create_subscription(TwistStamped, "hsr/cmd_vel", second.append, 100)
+        assert probe.spin_until(lambda: len(probe.executed) == 5, 30), node.log()
+        assert list(probe.executed) == stamps  # in the order the labels came
+        np.testing.assert_allclose([probe.executed[s][0] for s in stamps], sent)
+        assert "wait_for_subscribers=2 matched; 5 held commands go out" in node.log()
+        later = labels(np.random.default_rng(5), 20)
+        np.testing.assert_allclose(probe.execute(later), later)  # straight through from now
+    assert node.returncode == 0, node.log()
+
+    probe.executed.clear()
+    params["wait_for_subscribers"] = 3  # one more than there will ever be
+    with NodeProcess("dart_teleop", "injector", params, domain=domain,
+                     log_dir=tmp_path) as node:  # fmt: skip
+        probe.wait_for_injector()
+        stamps = [probe.send(label) for label in sent[:3]]
+        assert probe.spin_until(lambda: len(probe.executed) == 3, 40), node.log()
+        assert list(probe.executed) == stamps
+        assert ("only 2 of wait_for_subscribers=3 subscriptions on hsr/cmd_vel matched after "
+                "10 s; executing anyway (3 held commands go out now)") in node.log()  # fmt: skip
+        assert node.alive()
+    assert node.returncode == 0, node.log()

@@ -452,9 +452,11 @@ def test_joy_node_reads_a_fake_device_and_stops_on_device_loss(probe, joy_graph,
         probe.wait(lambda: probe.joys[-1][1][LB] == 1, 5, "the joy node's Joy of the stick")
         axes, buttons = probe.joys[-1]
         assert axes[LY] == pytest.approx(stick) and len(axes) == 8 and len(buttons) == 11
+        # Nothing more is written: the autorepeat alone republishes the same state, again and
+        # again (without it the wait times out; a changed state would fail the comparison).
         count = len(probe.joys)
-        probe.spin_for(0.3)
-        assert len(probe.joys) > count, "the state is republished at the autorepeat rate"
+        probe.wait(lambda: len(probe.joys) >= count + 3, 15, "the autorepeat's Joys")
+        assert probe.joys[count:] == [probe.joys[count - 1]] * (len(probe.joys) - count)
 
         os.close(fd)  # device loss: the joy node publishes an all-zero Joy at once
         fd = None

@@ -26,7 +26,14 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 
-from dart_bringup.launch import NodeProcess, Process, free_domain, graph_env, ros_args
+from dart_bringup.launch import (
+    NodeProcess,
+    Process,
+    default_signals,
+    free_domain,
+    graph_env,
+    ros_args,
+)
 from dart_bringup.probe import DEEP, GraphProbe
 from dart_interface import names, qos
 from dart_interface.human import HeldCommand
@@ -445,6 +452,9 @@ class PtyTeleop(Process):
 
 
 def _no_core_dumps():
+    """The teleop's preexec: default signals (a pytest started as `cmd &` from a script
+    ignores SIGINT and SIGQUIT, and its children would too), and no core file."""
+    default_signals()
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))  # the SIGQUIT test's death dumps nothing
 
 

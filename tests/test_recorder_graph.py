@@ -6,19 +6,32 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Image
 from stats import assert_covariance
 from std_srvs.srv import SetBool, Trigger
 
-from dart_bringup.launch import NodeProcess, ros_args
+from dart_bringup.driver import run_graph
+from dart_bringup.graphs import (
+    STOP_FIRST,
+    SessionSpec,
+    collection_graph,
+    dagger_nodes,
+    evaluation_graph,
+    label_listeners,
+    session_graph,
+)
+from dart_bringup.launch import NodeProcess, free_domain, ros_args
 from dart_bringup.probe import SimProbe
 from dart_interface import names, qos
-from dart_interface.status import RecorderStatus
+from dart_interface.manifest import read_manifest
+from dart_interface.status import RecorderStatus, TeleopStatus
 from dart_teleop.bag import TYPESTORE
 
 pytestmark = pytest.mark.graph
@@ -361,3 +374,89 @@ def test_the_first_observation_waits_for_the_sims_own_matches(domain, ros_contex
             probe.wait(lambda: probe.images, 30, "its image")
         finally:
             probe.destroy()
+
+
+# --- start-up races: the graphs wait for their own subscriptions (issue 12) -----------------
+def waits(specs) -> dict:
+    return {s.executable: s.params.get("wait_for_subscribers") for s in specs
+            if s.executable in ("sim", "injector")}  # fmt: skip
+
+
+def test_every_graph_builder_counts_its_own_listeners(tmp_path):
+    session = SessionSpec(tmp_path, "s")
+    plain = {"seed": 0, "horizon": 5, "injector": {"mode": "none"}}
+    # The camera: the recorder (and each policy, the console); hsr/cmd_vel: sim and recorder.
+    assert waits(collection_graph(session, **plain)) == {"sim": 1, "injector": 2}
+    trainer = {"sessions": ["x"], "out_dir": str(tmp_path)}
+    dagger = collection_graph(session, **plain, extra=dagger_nodes("c", trainer))
+    assert waits(dagger) == {"sim": 2, "injector": 2}
+    assert waits(evaluation_graph(session, seed=0, horizon=5, checkpoint="c")) == {"sim": 2}
+    human = {"source": "console", "source_params": {}, "injector": {"mode": "none"}}
+    console = session_graph(session, **human, sim={}, console={"port": 0}, respawn=(1.0, 2))
+    assert waits(console) == {"sim": 2, "injector": 3}
+    assert waits(session_graph(session, **human, sim={"wait_for_subscribers": 0})) == {
+        "sim": 0, "injector": 2}  # the caller's value wins  # fmt: skip
+    # The labels: injector and recorder (and the console); in evaluation the recorder alone.
+    assert label_listeners(dagger) == 2 and label_listeners(console) == 3
+    assert label_listeners(evaluation_graph(session, seed=0, horizon=5, checkpoint="c")) == 1
+
+
+def collect_one(tmp_path, name: str, sim_wait: int | None = None):
+    """One episode of a collection graph started recorder last (the worst order), reset as
+    soon as the sim serves hsr/reset and the teleop's label writer has matched the injector
+    and the recorder (its status's `listeners`; the sim and the injector wait for their own
+    matches themselves): (its final status, its manifest entry, the log dir)."""
+    session = SessionSpec(tmp_path / "data", name)
+    specs = collection_graph(session, seed=21, horizon=25, injector={"mode": "none"})
+    specs = specs[1:] + specs[:1]
+    if sim_wait is not None:
+        specs = [s if s.executable != "sim" else
+                 with_params(s, wait_for_subscribers=sim_wait) for s in specs]  # fmt: skip
+    logs = tmp_path / "logs" / name
+    with (
+        free_domain() as domain,
+        run_graph(specs, domain=domain, log_dir=logs, stop_first=STOP_FIRST) as driver,
+    ):
+        teleop = []
+        driver.subscribe(DiagnosticStatus, names.TELEOP_STATUS,
+                         lambda msg: teleop.append(TeleopStatus.from_msg(msg)),
+                         qos.LATCHED_QOS)  # fmt: skip
+        driver.wait(lambda: driver.reset_client.service_is_ready() and teleop
+                    and teleop[-1].listeners >= label_listeners(specs), 60,
+                    "hsr/reset and the teleop's label listeners")  # fmt: skip
+        status = driver.run_episode(0, 120)
+        driver.wait_closed(session.dir, 1)
+    return status, read_manifest(session.dir).episodes[0], logs
+
+
+def with_params(spec, **params):
+    return replace(spec, params={**spec.params, **params})
+
+
+def test_a_collection_graph_records_its_first_episode_from_the_first_step(tmp_path):
+    status, entry, logs = collect_one(tmp_path, "c")
+    assert status.done and status.step == 25
+    bag = read_episode(tmp_path / "data" / "c" / entry.dir)
+    images = sorted(stamp(m) for m in bag["/hsr/head_camera/image_raw"])
+    labels = sorted(stamp(m) for m in bag["/dart/supervisor/cmd_vel"])
+    executed = sorted(stamp(m) for m in bag["/hsr/cmd_vel"])
+    # The start race (issue 12): the first observation waits until the sim's camera writer
+    # has matched the recorder, the first command until the injector's has matched sim and
+    # recorder, the reset until the teleop's label writer has matched injector and recorder.
+    first = status.start_stamp
+    assert images[0] == labels[0] == executed[0] == first, (images[:3], labels[:3], first)
+    # Every observation (the terminal one too) answered, each command recorded.
+    assert len(labels) == len(executed) == 26 and labels == executed
+    # Images: a starved recorder can still miss one mid-episode when the lockstep sim runs
+    # 10 images ahead of it (the camera writer's depth; not a start-up race): see issue 12.
+    assert set(images) <= set(labels), images
+    injector = (logs / "injector.log").read_text()
+    assert "hsr/cmd_vel: 2 matched subscriptions" in injector, injector  # sim and recorder
+    assert "starting anyway" not in (logs / "sim.log").read_text()  # the count was reached
+
+
+def test_a_miscounted_graph_starts_anyway_after_the_match_timeout(tmp_path):
+    status, entry, logs = collect_one(tmp_path, "m", sim_wait=5)  # 1 camera reader, not 5
+    assert status.done and status.step == 25 and entry.status == "complete"
+    assert ("episode 0: only 1 of wait_for_subscribers=5 subscriptions matched after 10 s; "
+            "starting anyway") in (logs / "sim.log").read_text()  # fmt: skip

@@ -17,7 +17,7 @@ import pytest
 import yaml
 from bagmaker import EpisodeSpec, make_session
 
-from dart_bringup.launch import NodeProcess, free_domain, graph_env
+from dart_bringup.launch import NodeProcess, default_signals, free_domain, graph_env
 
 ROOT = Path(__file__).resolve().parents[1]
 ROS2 = ROOT / "launch_scripts" / "ros2"
@@ -141,6 +141,7 @@ def test_topic_hz_reports_the_sims_control_rate(sim, tmp_path):
             stdout=out,
             stderr=subprocess.STDOUT,
             env=env,
+            preexec_fn=default_signals,  # SIGINT may be ignored here (pytest started as `cmd &`)
         )
     try:
         deadline = time.monotonic() + 60

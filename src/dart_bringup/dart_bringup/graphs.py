@@ -12,6 +12,17 @@ them; the nodes know nothing of how they are launched).
                      console, and the trainer for DART rounds
 Nodes are listed in start order; STOP_FIRST is the order to stop them in (the recorder last,
 so that it closes its bag with everything the others sent).
+
+Start-up race: DDS matches a writer and a reader each on its own side, so a recorder that
+already hears the sim may not be heard by it yet, and what the sim or the injector sends
+before then is lost to the bag (a lockstep episode is over in a second or two). Every builder
+therefore tells the sim how many camera subscriptions to wait for before an episode's first
+observation (`wait_for_subscribers`: image_listeners, counted from the graph's own specs) and
+the injector how many hsr/cmd_vel subscriptions to wait for before its first executed
+command (command_listeners). A miscount never hangs a graph: both give up after their
+MATCH_TIMEOUT (10 s) with a warning naming the parameter and the count they did match.
+Parameters given by the caller (a session's `sim`, a collection's `injector`) win. The labels
+are the teleop's: whoever resets waits until its status's `listeners` reach label_listeners.
 """
 
 from dataclasses import dataclass, replace
@@ -25,14 +36,20 @@ __all__ = [
     "STOP_FIRST",
     "SessionSpec",
     "collection_graph",
+    "command_listeners",
     "dagger_nodes",
     "evaluation_graph",
     "image_listeners",
+    "label_listeners",
     "recorded_topics",
     "session_graph",
 ]
 
 STOP_FIRST = ("teleop", "policy", "injector", "sim")  # then the rest, newest first
+# Who subscribes to the head camera, and to hsr/cmd_vel (the sim always: it executes them).
+CAMERA_READERS = ("recorder", "policy", "console")
+COMMAND_READERS = ("sim", "recorder", "console")
+LABEL_READERS = ("injector", "recorder", "console")
 
 
 @dataclass(frozen=True)
@@ -78,27 +95,33 @@ def collection_graph(
     """Demonstrations: episode k starts from sim seed `seed + k`; `injector` holds the
     injector's parameters (mode, sigma, beta, ...; its seed is `seed`); the teleop runs
     `source` with `source_params`; `extra` nodes (dagger_nodes) start last."""
-    return [
+    return _matched([
         session.recorder(),
         _sim(seed, horizon),
         NodeSpec("dart_teleop", "injector", {"seed": seed, **injector}),
         _teleop(source, source_params),
         *extra,
-    ]
+    ])  # fmt: skip
 
 
 def evaluation_graph(
-    session: SessionSpec, *, seed: int, horizon: int, checkpoint: str
+    session: SessionSpec,
+    *,
+    seed: int,
+    horizon: int,
+    checkpoint: str,
+    labeller: dict | None = None,
 ) -> list[NodeSpec]:
-    """The policy alone drives the sim; the teleop's labels on its states are recorded
-    beside its commands (the loss on the robot's own distribution)."""
+    """The policy alone drives the sim; the teleop's labels on its states (the algorithmic
+    source with `labeller`'s parameters, e.g. top_speed) are recorded beside its commands (the
+    loss on the robot's own distribution)."""
     policy = {"checkpoint": checkpoint, "output": names.EXECUTED_CMD}
-    return [
+    return _matched([
         session.recorder(),
         _sim(seed, horizon),
-        _teleop(),
+        _teleop("algorithmic", labeller),
         NodeSpec("dart_trainer", "policy", policy),
-    ]
+    ])  # fmt: skip
 
 
 def dagger_nodes(checkpoint: str, trainer: dict | None = None) -> list[NodeSpec]:
@@ -115,8 +138,32 @@ def dagger_nodes(checkpoint: str, trainer: dict | None = None) -> list[NodeSpec]
 
 
 def image_listeners(specs: list[NodeSpec]) -> int:
-    """Nodes that must hear the camera before the first reset: the recorder and policies."""
-    return 1 + sum(spec.executable == "policy" for spec in specs)
+    """The nodes of `specs` that subscribe to the head camera (the recorder, every policy, the
+    console): what the sim waits for, and the driver before the first reset."""
+    return sum(spec.executable in CAMERA_READERS for spec in specs)
+
+
+def command_listeners(specs: list[NodeSpec]) -> int:
+    """The nodes of `specs` that subscribe to hsr/cmd_vel (the sim, the recorder, the
+    console): what the injector waits for before it executes."""
+    return sum(spec.executable in COMMAND_READERS for spec in specs)
+
+
+def label_listeners(specs: list[NodeSpec]) -> int:
+    """The nodes of `specs` that subscribe to the teleop's labels (the injector, the recorder,
+    the console): what its status's `listeners` must reach before the first reset."""
+    return sum(spec.executable in LABEL_READERS for spec in specs)
+
+
+def _matched(specs: list[NodeSpec]) -> list[NodeSpec]:
+    """`specs` with the sim's and the injector's wait_for_subscribers set from the graph's
+    own counts, where the caller did not set them."""
+    waits = {"sim": image_listeners(specs), "injector": command_listeners(specs)}
+    return [
+        replace(spec, params={"wait_for_subscribers": waits[spec.executable], **spec.params})
+        if spec.executable in waits else spec
+        for spec in specs
+    ]  # fmt: skip
 
 
 def recorded_topics(specs: list[NodeSpec]) -> tuple[str, ...]:
@@ -162,6 +209,7 @@ def session_graph(
         specs.append(NodeSpec("dart_teleop", "console", console))
     if trainer is not None:
         specs.append(NodeSpec("dart_trainer", "trainer", trainer))
+    specs = _matched(specs)
     if respawn is None:
         return specs
     delay, retries = respawn

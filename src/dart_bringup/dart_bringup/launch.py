@@ -12,6 +12,13 @@ a small preexec sets prctl(PR_SET_PDEATHSIG, SIGTERM) in the child (kept across 
 `ros2 run` and of the node; SIGTERM so that the node still shuts down cleanly and the
 recorder closes its bags), and a child whose launcher is already gone stops at once.
 
+The same preexec gives the child the default SIGINT, SIGQUIT and SIGTERM (and unblocks them):
+a launcher started as `cmd &` from a non-interactive shell runs with SIGINT and SIGQUIT
+ignored, an ignored disposition survives fork and exec, and Popen's restore_signals only
+restores SIGPIPE, SIGXFZ and SIGXFSZ. Without it a node (or `ros2 topic hz`) would not stop on
+Ctrl-C and a SIGQUIT would not kill it. `default_signals` is that reset alone, for a test's own
+Popen (preexec_fn=default_signals).
+
 Restart policy (ROS launch's `respawn`): a NodeSpec with `respawn=True` is started again
 `respawn_delay` seconds after it exits, at most `respawn_max_retries` times (-1: always);
 the respawned one gets `respawn_params` on top of its parameters (the recorder's
@@ -121,14 +128,28 @@ except (OSError, AttributeError):  # not Linux
     _PRCTL = None
 
 
+CHILD_SIGNALS = (signal.SIGINT, signal.SIGQUIT, signal.SIGTERM)  # default in every child
+
+
+def default_signals() -> None:
+    """In a forked child before exec: CHILD_SIGNALS back to SIG_DFL and unblocked, whatever
+    the launcher inherited (`cmd &` in a script ignores SIGINT and SIGQUIT)."""
+    for sig in CHILD_SIGNALS:
+        signal.signal(sig, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, CHILD_SIGNALS)
+
+
 def _die_with(parent: int):
-    """A preexec for Popen: the child gets DEATH_SIGNAL when its launcher (`parent`) dies.
+    """A preexec for Popen: default signals (default_signals), and the child gets
+    DEATH_SIGNAL when its launcher (`parent`) dies.
 
     The kernel sends it when the thread that forked the child exits, so start and restart
-    nodes from the launcher's main thread. Where prctl is missing (not Linux) it does nothing.
+    nodes from the launcher's main thread. Where prctl is missing (not Linux) only the
+    signals are reset.
     """
 
     def preexec():
+        default_signals()
         if _PRCTL is None:
             return
         _PRCTL(PR_SET_PDEATHSIG, int(DEATH_SIGNAL), 0, 0, 0)

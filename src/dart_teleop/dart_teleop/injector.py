@@ -8,6 +8,14 @@
 
 Every parameter change, from the command line, `ros2 param set` or a Sigma message, goes
 through one validating callback; a refused change leaves the noise model in force untouched.
+
+Start-up (DDS matches a writer and a reader each on its own side): with
+wait_for_subscribers:=N the executed commands are held (the newest per stamp, noise already
+drawn) until hsr/cmd_vel has matched N subscriptions on the injector's own side, e.g. the sim
+and the recorder, so the recorder's first pairs are not lost; after MATCH_TIMEOUT a warning
+names the count and they go out anyway. It holds once, at start-up. The writer-side count is
+logged whenever it changes ("hsr/cmd_vel: 2 matched subscriptions (was 1)"): a recorder that
+joined late shows in the log next to the commands it missed.
 """
 
 import sys
@@ -34,6 +42,8 @@ from dart_interface.status import InjectorStatus
 from dart_teleop.noise import NOISE_MODES, NoiseConfig, make_noise_model
 
 PENDING_LIMIT = 200  # labels (dagger) or robot commands kept while waiting for their partner
+MATCH_TIMEOUT = 10.0  # s of wall time the first commands wait for wait_for_subscribers
+HOLD_PERIOD = 0.02  # s between checks of the match count while holding
 
 
 PARAMS = (
@@ -55,6 +65,9 @@ PARAMS = (
               "supervisor stops the robot, as in the authors' HSR code)"),
     ParamSpec("robot_timeout", 0.5, "dagger: seconds to wait for the robot's command of a "
               "label before executing the supervisor instead", low=0.0, high=10.0),
+    ParamSpec("wait_for_subscribers", 0, "hold the first executed commands (at most 10 s) until "
+              "hsr/cmd_vel has matched this many subscriptions on the injector's side (the sim, "
+              "the recorder, ...)", low=0, high=1000, read_only=True),
 )  # fmt: skip
 NAMES = tuple(spec.name for spec in PARAMS)
 
@@ -90,6 +103,15 @@ class Injector(Node):
         self.add_post_set_parameters_callback(self.apply_callback)
 
         self._pub = self.create_publisher(TwistStamped, names.EXECUTED_CMD, qos.COMMAND_QOS)
+        self.listeners = 0  # hsr/cmd_vel's matched subscriptions when last looked at
+        self._wanted = self.get_parameter("wait_for_subscribers").value
+        self._held = {}  # stamp -> executed msg, until wait_for_subscribers are matched
+        self._held_since = None  # wall time of the first held command
+        self._hold_timer = None
+        if self._wanted > 0:
+            self._hold_timer = self.create_timer(
+                HOLD_PERIOD, self._release, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self.create_subscription(
             TwistStamped, names.SUPERVISOR_CMD, self.label_callback, qos.COMMAND_QOS
         )
@@ -236,9 +258,50 @@ class Injector(Node):
         return self.model(label, self.rng, robot)
 
     def _execute(self, label_msg: TwistStamped, action: np.ndarray) -> None:
-        """Publish `action` stamped like its label: the label message itself, rewritten."""
+        """Publish `action` stamped like its label: the label message itself, rewritten
+        (held instead while the start-up waits for its subscriptions)."""
         action_to_twist(action, label_msg.twist)
+        if self._hold_timer is not None:
+            self._held[stamp_key(label_msg.header)] = label_msg  # a resent label: the newest
+            self._held_since = self._held_since or time.monotonic()
+            _trim(self._held)
+            self._release()
+            return
+        self._count_listeners()
         self._pub.publish(label_msg)
+
+    def _count_listeners(self) -> int:
+        """The writer-side match count of hsr/cmd_vel, logged when it changes."""
+        count = self._pub.get_subscription_count()
+        if count != self.listeners:
+            self.get_logger().info(f"{names.EXECUTED_CMD}: {count} matched subscriptions "
+                                   f"(was {self.listeners})")  # fmt: skip
+            self.listeners = count
+        return count
+
+    def _release(self) -> None:
+        """End the start-up hold once wait_for_subscribers are matched (or MATCH_TIMEOUT has
+        passed since the first held command); publish what it held, in order."""
+        if self._hold_timer is None:
+            return
+        matched = self._count_listeners()
+        waited = time.monotonic() - self._held_since if self._held_since else 0.0
+        if matched < self._wanted and waited <= MATCH_TIMEOUT:
+            return
+        if matched < self._wanted:
+            self.get_logger().warning(
+                f"only {matched} of wait_for_subscribers={self._wanted} subscriptions on "
+                f"{names.EXECUTED_CMD} matched after {MATCH_TIMEOUT:g} s; executing anyway "
+                f"({len(self._held)} held commands go out now)"
+            )
+        else:
+            self.get_logger().info(f"{names.EXECUTED_CMD}: wait_for_subscribers={self._wanted} "
+                                   f"matched; {len(self._held)} held commands go out")  # fmt: skip
+        self.destroy_timer(self._hold_timer)
+        self._hold_timer = None
+        held, self._held = list(self._held.values()), {}
+        for msg in held:
+            self._pub.publish(msg)
 
 
 def _trim(pending: dict) -> None:

@@ -26,6 +26,11 @@ moving last drives.
                                           source)
   pub  dart/operator/key  (String)        episode keys
 
+The state sent to the pages says, under console.listeners, how many subscriptions the key and
+command publishers have matched on the console's own side: a key pressed while `keys` is 0 is
+lost (volatile, like any ROS topic), and a reader that sees the console may not be seen by it
+yet (DDS matches each side on its own).
+
 The server binds 127.0.0.1 by default. Bound anywhere else it needs a token in the URL (a
 random one unless `token` is given), logged with the URL to open.
 """
@@ -413,12 +418,19 @@ class ConsoleNode(Node):
                 "round": self.trainer.round, "state": self.trainer.state,
                 "message": self.trainer.message},
             "console": {"command": action.tolist(), "input": text, "pages": self.input.pages,
-                        "speeds": [self.input.speeds.linear, self.input.speeds.angular]},
+                        "speeds": [self.input.speeds.linear, self.input.speeds.angular],
+                        "listeners": self.listeners()},
             "camera": None if self.camera is None else {
                 "width": self.camera[0], "height": self.camera[1],
                 "rate": _rate(self._frame_times)},
             "problems": dict(self.problems),
         }  # fmt: skip
+
+    def listeners(self) -> dict[str, int]:
+        """Subscriptions each output has matched on the console's own side (DDS matches the
+        two sides apart): a key sent while `keys` is 0 reaches nobody (no teleop yet)."""
+        return {"keys": self.key_pub.get_subscription_count(),
+                "command": self.cmd_pub.get_subscription_count()}  # fmt: skip
 
     def _push_state(self) -> None:
         if self.server.clients:
