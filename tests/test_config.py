@@ -28,8 +28,13 @@ def test_the_shipped_profiles_keep_their_sizes():
     profiles = load_profiles()
     assert sorted(profiles) == ["debug", "paper", "quick"]
     paper, quick = profiles["paper"], profiles["quick"]
-    assert (paper.demos_initial, paper.demos_more, paper.evaluations) == (10, 30, 20)
-    assert (paper.seeds, paper.epochs, paper.horizon) == ((0, 1, 2), 30, 120)
+    assert (paper.demos_initial, paper.demos_more, paper.evaluations) == (10, 30, 100)
+    assert (paper.seeds, paper.epochs, paper.horizon) == ((0, 1, 2, 3, 4), 30, 150)
+    # The power the issue asks for: 5 seeds x 100 starts, intervals about +-4.4 points.
+    low, high = wilson_interval(250, 500)
+    assert len(paper.seeds) * paper.evaluations >= 500 and (high - low) / 2 < 0.045
+    # The noise the alpha says: the expert's top speed well inside the limits.
+    assert paper.supervisor_params == {"top_speed": 0.12} and paper.trunk == "default"
     assert (quick.demos_initial, quick.demos_more, quick.evaluations) == (4, 8, 45)
     # make run: every interval at most +-15 points (Wilson, worst case p = 0.5).
     low, high = wilson_interval(22, 45)
@@ -181,12 +186,46 @@ def test_the_supervisor_is_a_profile_field_the_experiment_hands_to_its_teleop(tm
         # the driver resets episodes: the simulated human must not press next itself
         "source_params": {"human_seed": 7, "reaction_delay": 0.4, "next_delay": -1.0},
     }
-    assert Experiment(load_profile("debug"), tmp_path).supervisor(7) == {"source": "algorithmic"}
+    assert Experiment(load_profile("debug"), tmp_path).supervisor(7) == {
+        "source": "algorithmic",
+        "source_params": {},
+    }
+    slower = load_profile("debug").override({"supervisor_params": {"top_speed": 0.14}})
+    assert Experiment(slower, tmp_path).supervisor(7)["source_params"] == {"top_speed": 0.14}
     with pytest.raises(ConfigError, match=r"supervisor must be one of \['algorithmic', "
                                           r"'simulated'\].*got 'keyboard'"):  # fmt: skip
         load_profile("debug").override({"supervisor": "keyboard"})
-    with pytest.raises(ConfigError, match="supervisor_params apply to the simulated"):
+    # A person's parameters are not the expert's: refused by name, with what it takes.
+    with pytest.raises(
+        ConfigError,
+        match=r"supervisor_params \['reaction_delay'\] are not "
+        r"parameters of the algorithmic supervisor; it takes \['top_speed'\]",
+    ):
         load_profile("debug").override({"supervisor_params": {"reaction_delay": 0.4}})
+
+
+def test_the_supervisors_top_speed_reaches_every_labelling_expert(tmp_path):
+    """Collection, the graph's evaluation teleop and the in-process robot loss all label at
+    the profile's top speed; the simulated human's expert corrects at the person's gain."""
+    from dart_bringup.graphs import SessionSpec, collection_graph, evaluation_graph
+    from dart_bringup.supervisor import Supervisor, labelling_expert
+    from hsr_sim.human import adapted_gain
+
+    slower = load_profile("debug").override({"supervisor_params": {"top_speed": 0.12}})
+    session = SessionSpec(tmp_path, "s")
+    teleop = [s for s in evaluation_graph(session, seed=0, horizon=5, checkpoint="c",
+                                          labeller={"top_speed": 0.12})
+              if s.executable == "teleop"]  # fmt: skip
+    assert [t.params for t in teleop] == [{"source": "algorithmic", "top_speed": 0.12}]
+    collect = collection_graph(session, seed=0, horizon=5, injector={"mode": "none"},
+                               **experiment.Experiment(slower, tmp_path).supervisor(3))  # fmt: skip
+    assert [s.params["top_speed"] for s in collect if s.executable == "teleop"] == [0.12]
+    assert labelling_expert(slower).speed == 0.12 and labelling_expert(slower).gain == 4.0
+    human = slower.override({"supervisor": "simulated"})
+    person = Supervisor(human)
+    assert person.expert.speed == 0.12
+    assert person.expert.gain == pytest.approx(adapted_gain(0.25, 2.0))
+    assert labelling_expert(human).gain == 4.0  # the robot loss: the expert's own labels
 
 
 def test_a_methods_intended_noise_is_what_its_noise_model_adds():

@@ -12,7 +12,8 @@ from dart_interface.human import HeldCommand
 from dart_interface.keys import EPISODE_KEYS, check_key
 from dart_interface.status import InjectorStatus, RecorderStatus, TeleopStatus
 from dart_teleop.keymap import MOVE_BINDINGS, Speeds
-from hsr_sim.human import PersonModel
+from hsr_sim.expert import GAIN
+from hsr_sim.human import PersonModel, adapted_gain
 
 
 class FakeClock:
@@ -92,6 +93,35 @@ def test_the_persons_imprecision_grows_with_the_command():
 def test_the_person_model_refuses_impossible_figures():
     with pytest.raises(ValueError, match="update_rate > 0"):
         PersonModel(update_rate=0.0)
+
+
+def test_the_person_corrects_with_the_gain_their_delay_allows():
+    # The crossover model's 45 degree margin at tau = delay + half an update period.
+    assert adapted_gain(0.25, 2.0) == pytest.approx(math.pi / 4 / 0.5)
+    assert PersonModel(0.25, 2.0).gain == pytest.approx(1.5708, abs=1e-4)
+    assert adapted_gain(0.0, 1000.0) == GAIN  # a person as quick as the expert: its gain
+    assert adapted_gain(0.5, 1.0) < adapted_gain(0.25, 2.0)
+
+
+def test_the_simulated_human_following_its_adapted_gain_finishes_demonstrations():
+    """With the adapted gain the delayed, held, imprecise person finishes; copying the
+    expert's gain-4 corrections through the same delay hunts and runs out of time."""
+    from dart_bringup.config import load_profile, seeds_of, start_seeds
+    from dart_bringup.screen import collect
+    from dart_bringup.supervisor import Supervisor
+    from dart_teleop.noise import NoiseConfig, make_noise_model
+    from hsr_sim.env import HsrClutterEnv
+
+    fields = {"supervisor": "simulated", "supervisor_params": {}, "horizon": 200}
+    profile = load_profile("paper").override(fields)
+    starts, clean = start_seeds(0, "more", 6), make_noise_model(NoiseConfig(mode="none"))
+    with HsrClutterEnv(horizon=200, image_width=32, image_height=32) as env:
+        person = Supervisor(profile, env.action_limits, seeds_of(0, "more"))
+        adapted = collect(env, person, starts, clean, np.random.default_rng(0))
+        person.expert.gain = GAIN
+        copying = collect(env, person, starts, clean, np.random.default_rng(0))
+    assert adapted.successes >= 5 and copying.successes < adapted.successes
+    assert len(adapted.labels) < len(copying.labels)
 
 
 def test_episode_keys_are_one_vocabulary():

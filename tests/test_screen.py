@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,10 +32,31 @@ def test_screen_runs_bc_and_dart_and_writes_json(tmp_path):
     assert "DART (alpha=3)" in run.stdout and "95% interval" in run.stdout
 
 
+def test_screen_runs_dagger_with_the_policy_in_the_loop(tmp_path):
+    """DAgger refits after every demonstration but the last and executes the policy about
+    half the time (beta 0.5); DAgger-B keeps the round-1 policy: one fit, the final one."""
+    out = tmp_path / "screen.json"
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--n0", "3", "--n1", "3",
+         "--evaluations", "1", "--epochs", "1", "--horizon", "15", "--image-size", "64",
+         "--methods", "dagger", "dagger_b", "--seeds", "0", "--out", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    (result,) = json.loads(out.read_text())["runs"]
+    dagger, dagger_b = result["methods"]["dagger"], result["methods"]["dagger_b"]
+    assert dagger["fits"] == 3 and dagger_b["fits"] == 1
+    for numbers in (dagger, dagger_b):
+        # Nothing intended, but the executed commands are the policy's on about half the
+        # steps: they differ from the labels.
+        assert np.trace(numbers["sigma_intended"]) == 0 and numbers["realised_fraction"] is None
+        assert np.trace(numbers["sigma_realised"]) > 1e-5 and numbers["fit_cpu_s"] > 0
+    assert "DAgger" in run.stdout
+
+
 @pytest.mark.parametrize(
     ("methods", "message"),
     [
-        (["dagger"], r"methods \['dagger'\] need the policy in the loop"),
         (["dart9"], r"methods: unknown method 'dart9'; known: \['bc', 'dart3'"),
     ],
 )

@@ -21,11 +21,16 @@ def probe(ros_context):
 
 def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
     width, height = 96, 72
-    sim_params = {"seed": 100, "image_width": width, "image_height": height, "autostart": False}
+    sim_params = {"seed": 100, "image_width": width, "image_height": height, "autostart": False,
+                  "horizon": 250}  # fmt: skip
     nodes = [
         NodeProcess("hsr_sim", "sim", sim_params, domain=domain, log_dir=tmp_path),
-        NodeProcess(
-            "dart_teleop", "teleop", {"source": "algorithmic"}, domain=domain, log_dir=tmp_path
+        NodeProcess(  # the expert inside the limits, as the paper profile runs it
+            "dart_teleop",
+            "teleop",
+            {"source": "algorithmic", "top_speed": 0.12},
+            domain=domain,
+            log_dir=tmp_path,
         ),
         NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
     ]
@@ -70,6 +75,10 @@ def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
     for s in answered:
         np.testing.assert_allclose(probe.commands[s], probe.labels[s])  # mode none
     assert np.all(np.diff(probe.clock) >= 0) and probe.clock[-1] > probe.clock[0]
+    # top_speed reached the expert: its forward speed tops out at 0.12 (a little more while
+    # the base turns toward the shelf, the arm's lever), not at the 0.2 limit.
+    vx = np.abs([label[0] for label in probe.labels.values()])
+    assert 0.11 < vx.max() <= 0.12 * 1.05, vx.max()
 
 
 def test_real_time_mode_stops_the_base_after_the_watchdog(domain, probe, tmp_path):

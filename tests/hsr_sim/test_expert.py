@@ -97,3 +97,32 @@ def test_searching_the_wrong_bay_blind_never_succeeds(env):
             assert not info["success"], f"seed {seed}, step {t}"
             if info["done"]:
                 break
+
+
+def test_a_slower_expert_leaves_the_limits_room_and_still_succeeds(env):
+    """top_speed 0.14 (0.7 of the limit): the labels leave the limits room for noise; at the
+    default (the limit) a large share of them sit on it, where the clip cuts noise off."""
+
+    def episode(expert):
+        observation, labels = env.reset(3), []
+        while True:
+            labels.append(expert.act(observation.base_pose, observation.object_poses))
+            observation, info = env.step(labels[-1])
+            if info["done"]:
+                return info, np.abs(np.array(labels)[:, :2])
+
+    info, slow = episode(Expert(limits=env.action_limits, top_speed=0.14))
+    assert info["success"], info
+    # Only while turning toward the shelf does the base outrun the hand (the arm's lever).
+    on_limit = np.mean(slow.max(axis=1) >= 0.2 - 1e-9)
+    assert on_limit < 0.1 and 0.13 < np.percentile(slow[:, 0], 95) <= 0.14 + 1e-9
+    info, fast = episode(Expert(limits=env.action_limits))
+    assert info["success"] and np.mean(fast.max(axis=1) >= 0.2 - 1e-9) > 3 * on_limit + 0.1
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.1, 11.0, True])
+def test_a_bad_top_speed_or_gain_is_refused_by_name(bad):
+    with pytest.raises(ValueError, match=r"top_speed must be in \(0, 10\] m/s; got"):
+        Expert(top_speed=bad)
+    with pytest.raises(ValueError, match=r"gain must be in \(0, 10\] 1/s; got"):
+        Expert(gain=bad)

@@ -97,6 +97,13 @@ SUPERVISORS = ("algorithmic", "simulated")  # teleop sources that need no person
 EVALUATIONS = ("inprocess", "graph")
 
 
+def supervisor_param_names(source: str) -> tuple[str, ...]:
+    """The parameters the teleop source `source` declares (its class's PARAMS)."""
+    from dart_interface.supervisors import load_supervisor
+
+    return tuple(spec.name for spec in getattr(load_supervisor(source), "PARAMS", ()))
+
+
 @dataclass(frozen=True)
 class Profile:
     """How big a protocol run is."""
@@ -121,7 +128,8 @@ class Profile:
     pose_input: bool = False
     methods: tuple = ("bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b")  # METHODS ids
     # Who demonstrates: the sim's expert, or the simulated human (hsr_sim.human; the paper's
-    # supervisors were people) with `supervisor_params` (reaction_delay, update_rate, ...).
+    # supervisors were people), with `supervisor_params`: the source's own parameters
+    # (top_speed for both; reaction_delay, update_rate, imprecision for the simulated one).
     supervisor: str = "algorithmic"
     supervisor_params: dict = field(default_factory=dict)
 
@@ -160,9 +168,11 @@ class Profile:
         ):
             raise ConfigError(f"supervisor_params must be a mapping of parameter names to "
                               f"values; got {self.supervisor_params!r}")  # fmt: skip
-        if self.supervisor == "algorithmic" and self.supervisor_params:
-            raise ConfigError(f"supervisor_params apply to the simulated supervisor; got "
-                              f"{self.supervisor_params!r} for algorithmic")  # fmt: skip
+        if unknown := sorted(set(self.supervisor_params) - set(supervisor_param_names(
+                self.supervisor))):  # fmt: skip
+            raise ConfigError(f"supervisor_params {unknown} are not parameters of the "
+                              f"{self.supervisor} supervisor; it takes "
+                              f"{list(supervisor_param_names(self.supervisor))}")  # fmt: skip
         for method in self.methods:
             if not isinstance(method, str):
                 raise ConfigError(f"methods entries are method ids; got {method!r}")
@@ -236,7 +246,7 @@ class Method:
 
     @property
     def needs_policy(self) -> bool:
-        """Whether collection runs the learned policy in the loop (only a graph can)."""
+        """Whether collection runs the learned policy in the loop (DAgger, DAgger-B)."""
         return self.mode == "dagger"
 
 

@@ -1,7 +1,7 @@
 """Evaluate a checkpoint in one process: the policy drives the sim from held-out starts.
 
     ros2 run dart_bringup evaluate CHECKPOINT --starts 100 --seed 0 [--horizon 120]
-        [--json OUT.json] [--snapshot FAIL.png]
+        [--top-speed 0.2] [--json OUT.json] [--snapshot FAIL.png]
 
 The same world and the same policy code as the graph's evaluation (`hsr_sim sim` in lockstep
 with `dart_trainer policy` on `hsr/cmd_vel`): an `HsrClutterEnv` built with the sim node's
@@ -15,8 +15,9 @@ time (benchmarks/evaluation_paths.py), so the experiment's evaluation runs here
 It prints success with its Wilson 95% interval, every start's outcome (seed, success, steps,
 goal visible, path clear) and, with --snapshot, saves the last camera frame of the first
 failure. The robot loss is the mean squared error of the policy's commands against the
-expert's labels on the states the policy visits, the final one included (the graph's policy
-answers it and the recorder keeps the pair: the experiment's `robot_loss`).
+expert's labels (at --top-speed, as the supervisor ran it) on the states the policy visits,
+the final one included (the graph's policy answers it and the recorder keeps the pair: the
+experiment's `robot_loss`).
 """
 
 import argparse
@@ -32,7 +33,7 @@ from dart_trainer.checkpoint import CheckpointError, load_checkpoint
 from dart_trainer.stats import wilson_interval
 from dart_trainer.training import predict
 from hsr_sim.env import HsrClutterEnv
-from hsr_sim.expert import Expert
+from hsr_sim.expert import SPEED, Expert
 
 __all__ = ["Evaluation", "evaluate_checkpoint", "evaluate_model", "evaluation_env"]
 
@@ -80,11 +81,11 @@ def evaluation_env(*, horizon: int, image_size) -> HsrClutterEnv:
     )
 
 
-def evaluate_model(model, seeds, *, env: HsrClutterEnv) -> Evaluation:
-    """Run `model` (a PolicyNet) in `env` from each start seed; the expert labels the states
-    visited."""
+def evaluate_model(model, seeds, *, env: HsrClutterEnv, expert: Expert | None = None) -> Evaluation:
+    """Run `model` (a PolicyNet) in `env` from each start seed; `expert` (the supervisor's:
+    dart_bringup.supervisor; default: the expert at its defaults) labels the states visited."""
     result, errors = Evaluation(), []
-    expert = Expert(limits=env.action_limits)
+    expert = Expert(limits=env.action_limits) if expert is None else expert
     for seed in seeds:
         observation, info = env.reset(int(seed)), {"done": False}
         result.commands.append([])
@@ -112,11 +113,11 @@ def evaluate_model(model, seeds, *, env: HsrClutterEnv) -> Evaluation:
     return result
 
 
-def evaluate_checkpoint(checkpoint, seeds, *, horizon: int) -> Evaluation:
-    """Load `checkpoint` (a directory) and evaluate it from each start seed."""
+def evaluate_checkpoint(checkpoint, seeds, *, horizon: int, expert: Expert | None = None):
+    """Load `checkpoint` (a directory) and evaluate it from each start seed: an Evaluation."""
     loaded = load_checkpoint(checkpoint)
     with evaluation_env(horizon=horizon, image_size=loaded.config.image_size) as env:
-        return evaluate_model(loaded.model, seeds, env=env)
+        return evaluate_model(loaded.model, seeds, env=env, expert=expert)
 
 
 def _report(evaluation: Evaluation) -> str:
@@ -143,6 +144,12 @@ def main(argv=None) -> int:
                         "(disjoint from every training start)")  # fmt: skip
     parser.add_argument("--first-start", type=int, help="the first sim seed instead of --seed's")
     parser.add_argument("--horizon", type=int, default=120, help="steps per episode (120)")
+    parser.add_argument(
+        "--top-speed",
+        type=float,
+        default=SPEED,
+        help=f"the labelling expert's top speed, m/s ({SPEED}): the robot loss's",
+    )
     parser.add_argument("--json", type=Path, help="write the outcomes as JSON here")
     parser.add_argument("--snapshot", type=Path, help="save the first failure's last frame (PNG)")
     args = parser.parse_args(argv)
@@ -150,6 +157,8 @@ def main(argv=None) -> int:
         parser.error(f"--starts must be >= 1; got {args.starts}")
     if args.horizon < 1:
         parser.error(f"--horizon must be >= 1; got {args.horizon}")
+    if not 0 < args.top_speed <= 10:
+        parser.error(f"--top-speed must be a speed in (0, 10] m/s; got {args.top_speed}")
     if not 0 <= args.seed <= MAX_SEED:
         parser.error(f"--seed must be an integer in [0, {MAX_SEED}]; got {args.seed}")
     first = seeds_of(args.seed, "eval") if args.first_start is None else args.first_start
@@ -157,7 +166,10 @@ def main(argv=None) -> int:
         parser.error(f"--first-start must be >= 0; got {first}")
     try:
         evaluation = evaluate_checkpoint(
-            args.checkpoint, range(first, first + args.starts), horizon=args.horizon
+            args.checkpoint,
+            range(first, first + args.starts),
+            horizon=args.horizon,
+            expert=Expert(top_speed=args.top_speed),
         )
     except CheckpointError as err:
         print(f"evaluate: checkpoint: {err}", file=sys.stderr)

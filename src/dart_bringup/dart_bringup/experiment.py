@@ -42,6 +42,7 @@ from dart_bringup.graphs import (
 from dart_bringup.launch import free_domain
 from dart_bringup.pretrain import ensure_trunk
 from dart_bringup.report import write_report
+from dart_bringup.supervisor import labelling_expert, top_speed
 from dart_interface.manifest import read_manifest
 from dart_trainer.dart_math import realised_covariance
 from dart_trainer.dataset import load_session
@@ -72,7 +73,7 @@ class Experiment:
         presses next itself here (the driver resets), and its imprecision is seeded."""
         p = self.profile
         if p.supervisor != "simulated":
-            return {"source": p.supervisor}
+            return {"source": p.supervisor, "source_params": dict(p.supervisor_params)}
         params = {"human_seed": seed, **p.supervisor_params, "next_delay": -1.0}
         return {"source": p.supervisor, "source_params": params}
 
@@ -140,7 +141,10 @@ class Experiment:
         start = time.monotonic()
         first = seeds_of(seed, "eval")
         result = evaluate_checkpoint(
-            checkpoint, range(first, first + self.profile.evaluations), horizon=self.profile.horizon
+            checkpoint,
+            range(first, first + self.profile.evaluations),
+            horizon=self.profile.horizon,
+            expert=labelling_expert(self.profile),  # the robot loss's labels
         )
         return {
             "successes": result.successes,
@@ -157,6 +161,7 @@ class Experiment:
             seed=seeds_of(seed, "eval"),
             horizon=self.profile.horizon,
             checkpoint=checkpoint,
+            labeller={"top_speed": top_speed(self.profile)},
         )
         manifest, wall_s = self.run_phase(session, specs, self.profile.evaluations)
         # The robot's own distribution: the expert's labels on the states the policy visits.

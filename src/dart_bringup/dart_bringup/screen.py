@@ -8,8 +8,10 @@ a fit on all N0 + N1, evaluation from held-out start seeds. The supervisor is th
 the expert, or the simulated human watching it (`supervisor: simulated`, PersonModel with the
 graph's seeding). Each method reports the noise its demonstrations realised after the clip
 beside the one it intended. About 2 minutes per seed at the paper's size, against ~15 through the
-graph: use it to choose settings, then confirm with `experiment --profile paper`. DAgger
-needs the policy in the loop and stays with the experiment.
+graph: use it to choose settings, then confirm with `experiment --profile paper`. DAgger and
+DAgger-B (beta=0.5) run the policy in the loop as the injector's dagger mode does; DAgger refits
+on everything so far after every demonstration (from scratch, as the trainer node does),
+DAgger-B keeps the round-1 policy. Every method reports its fits' CPU seconds.
 
     ros2 run dart_bringup screen --seeds 0 1 2 --methods bc dart3 dart6 --horizon 120
 """
@@ -31,16 +33,15 @@ from dart_bringup.config import (
 )
 from dart_bringup.evaluate import evaluate_model
 from dart_bringup.pretrain import ensure_trunk
+from dart_bringup.supervisor import SCREEN_PARAMS, Supervisor, labelling_expert
 from dart_teleop.noise import NoiseConfig, make_noise_model
 from dart_trainer.dart_math import estimate_sigma, realised_covariance
 from dart_trainer.offline import learner_config
 from dart_trainer.stats import wilson_interval
 from dart_trainer.training import TrainConfig, fit, predict, split_episodes
 from hsr_sim.env import HsrClutterEnv
-from hsr_sim.expert import Expert
-from hsr_sim.human import PersonModel
 
-IN_PROCESS = [m.id for m in METHODS if not m.needs_policy]
+IN_PROCESS = [m.id for m in METHODS]
 
 
 @dataclass
@@ -55,11 +56,21 @@ class Demos:
     episodes: np.ndarray
     poses: np.ndarray
     successes: int
+    collect_cpu_s: float = 0.0  # CPU seconds collecting them (after_episode's excluded)
 
 
-def collect(env, supervisor, seeds, noise, rng) -> Demos:
-    """Demonstrations from `seeds`, executing `noise(label, rng)` instead of each label."""
+def collect(env, supervisor, seeds, noise, rng, *, policy=None, after_episode=None) -> Demos:
+    """Demonstrations from `seeds`, executing `noise(label, rng, robot)` instead of each label,
+    `robot` being `policy(observation)` (DAgger's robot command; None without a policy).
+    `after_episode(demos_so_far)` runs after each demonstration (DAgger's retrain)."""
     images, labels, executed, episodes, poses, successes = [], [], [], [], [], 0
+    start, elsewhere = time.process_time(), 0.0
+
+    def demos() -> Demos:
+        return Demos(np.stack(images), np.array(labels), np.array(executed), np.array(episodes),
+                     np.array(poses), successes,
+                     time.process_time() - start - elsewhere)  # fmt: skip
+
     for k, seed in enumerate(seeds):
         observation = env.reset(seed)
         supervisor.reset()
@@ -69,55 +80,44 @@ def collect(env, supervisor, seeds, noise, rng) -> Demos:
             labels.append(label)
             episodes.append(k)
             poses.append(observation.base_pose.copy())
-            executed.append(noise(label, rng))
+            robot = None if policy is None else policy(observation)
+            executed.append(noise(label, rng, robot))
             observation, info = env.step(executed[-1])
             if info["done"]:
                 successes += info["success"]
                 break
-    return Demos(np.stack(images), np.array(labels), np.array(executed), np.array(episodes),
-                 np.array(poses), successes)  # fmt: skip
-
-
-class Supervisor:
-    """The protocol's supervisor in one process: the expert, or the simulated human
-    (hsr_sim.human.PersonModel) watching it, with the graph's parameters and seeding (one
-    person per phase, seeded with the phase's first start seed, reset every episode)."""
-
-    def __init__(self, profile, limits, human_seed: int):
-        self.expert, self.limits = Expert(limits=limits), np.asarray(limits, dtype=float)
-        self.person = None
-        if profile.supervisor == "simulated":
-            params = {k: v for k, v in profile.supervisor_params.items() if k in PERSON_PARAMS}
-            self.person = PersonModel(**params, seed=human_seed)
-
-    def reset(self) -> None:
-        if self.person is not None:
-            self.person.reset()
-
-    def __call__(self, observation) -> np.ndarray:
-        label = self.expert.act(observation.base_pose, observation.object_poses)
-        if self.person is None:
-            return label
-        # As the teleop's HumanSource: the person's command, clipped to the limits.
-        return np.clip(self.person.observe(observation.time, label), -self.limits, self.limits)
-
-
-PERSON_PARAMS = ("reaction_delay", "update_rate", "imprecision")
+        if after_episode is not None and k + 1 < len(seeds):
+            before = time.process_time()
+            after_episode(demos())
+            elsewhere += time.process_time() - before
+    return demos()
 
 
 def noise_for(method: Method, sigma_hat: np.ndarray):
     """The noise model of `method` given Sigma_hat_1, as the injector would build it."""
     sigma = np.reshape(method.sigma(sigma_hat), (3, 3))
-    return make_noise_model(NoiseConfig(mode=method.mode, sigma=sigma))
+    return make_noise_model(NoiseConfig(mode=method.mode, sigma=sigma, beta=method.beta))
+
+
+class PolicyInTheLoop:
+    """DAgger's robot: called on an observation, the current policy's command, starting from
+    the round-1 policy; `refit(demos_so_far)` replaces it by a fit on everything so far
+    (DAgger after every demonstration; DAgger-B never refits)."""
+
+    def __init__(self, round1, fit_on):
+        self.model, self.fit_on, self.refits = round1, fit_on, 0
+
+    def __call__(self, observation) -> np.ndarray:
+        return predict(self.model, observation.image[None],
+                       poses=observation.base_pose[None])[0]  # fmt: skip
+
+    def refit(self, so_far: Demos) -> None:
+        self.model, self.refits = self.fit_on(so_far)[0], self.refits + 1
 
 
 def screen_methods(ids) -> list[Method]:
-    """The registered methods of `ids` that run in one process; ConfigError otherwise."""
-    methods = METHODS.select(ids)
-    if needs := [m.id for m in methods if m.needs_policy]:
-        raise ConfigError(f"methods {needs} need the policy in the loop: run them with "
-                          f"experiment; here: {IN_PROCESS}")  # fmt: skip
-    return methods
+    """The registered methods of `ids`; ConfigError for an unknown one."""
+    return METHODS.select(ids)
 
 
 def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | None = None) -> dict:
@@ -159,33 +159,50 @@ def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | No
         fit_ids, heldout = split_episodes(np.unique(d0.episodes), 0.2, seed + 1)
         mask = np.isin(d0.episodes, fit_ids)
         learner = learner_config(trunk, profile.pose_input, d0.images[mask])
+        cpu = time.process_time()
         model, _ = fit(d0.images[mask], d0.labels[mask], d0.episodes[mask], config, learner,
                        poses=d0.poses[mask], val=val)  # fmt: skip
+        round1_cpu_s = time.process_time() - cpu
+        round1 = model
         sigma_hat = estimate_sigma([
             (predict(model, d0.images[rows], poses=d0.poses[rows]), d0.labels[rows])
             for rows in (d0.episodes == k for k in heldout)
         ])  # fmt: skip
-        out = {"seed": seed, "sigma_hat": sigma_hat.tolist(), "methods": {}}
+        out = {"seed": seed, "sigma_hat": sigma_hat.tolist(), "round1_cpu_s": round1_cpu_s,
+               "methods": {}}  # fmt: skip
+
+        def fit_on(more: Demos):  # every demonstration so far: the N0 and the method's
+            images = np.concatenate([d0.images, more.images])
+            return fit(
+                images,
+                np.concatenate([d0.labels, more.labels]),
+                np.concatenate([d0.episodes, more.episodes + profile.demos_initial]),
+                config,
+                learner_config(trunk, profile.pose_input, images),
+                poses=np.concatenate([d0.poses, more.poses]),
+                val=val,
+            )
+
         print(f"[seed {seed}] Sigma_hat_1 std {np.sqrt(np.diag(sigma_hat)).round(3).tolist()}")
         for method in methods:
+            cpu, policy = time.process_time(), None
+            if method.needs_policy:  # the robot's command: the current policy's
+                policy = PolicyInTheLoop(round1, fit_on)
+            refit = policy.refit if policy is not None and method.retrain == "every" else None
             d1 = collect(
                 env,
                 supervisor("more"),
                 starts["more"],
                 noise_for(method, sigma_hat),
                 np.random.default_rng([seed, 7]),
+                policy=policy,
+                after_episode=refit,
             )
-            images = np.concatenate([d0.images, d1.images])
-            model, report = fit(
-                images,
-                np.concatenate([d0.labels, d1.labels]),
-                np.concatenate([d0.episodes, d1.episodes + profile.demos_initial]),
-                config,
-                learner_config(trunk, profile.pose_input, images),
-                poses=np.concatenate([d0.poses, d1.poses]),
-                val=val,
-            )
-            evaluation = evaluate_model(model, starts["eval"], env=env)
+            model, report = fit_on(d1)
+            # Fits only (round 1 shared, not counted): collection and evaluation excluded.
+            fit_cpu_s = time.process_time() - cpu - d1.collect_cpu_s
+            labeller = labelling_expert(profile, env.action_limits)
+            evaluation = evaluate_model(model, starts["eval"], env=env, expert=labeller)
             successes, robot_loss = evaluation.successes, evaluation.robot_loss
             # As the experiment: the validation loss, or the training loss without validation.
             sup_loss = report.best_val_loss
@@ -196,6 +213,8 @@ def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | No
             supervised = d1.successes
             out["methods"][method.id] = {
                 "successes": successes,
+                "fit_cpu_s": fit_cpu_s,
+                "fits": 1 + (policy.refits if policy is not None else 0),
                 "supervisor_successes": supervised,
                 "supervisor_loss": sup_loss,
                 "robot_loss": robot_loss,
@@ -211,7 +230,8 @@ def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | No
             print(f"[seed {seed}] {method.label}: {successes}/{profile.evaluations}, "
                   f"supervisor {supervised}/{profile.demos_more}, loss sup. {sup_loss:.4f} / "
                   f"robot {robot_loss:.4f}, best epoch {report.best_epoch + 1} of "
-                  f"{report.epochs_run}{realised_text}", flush=True)  # fmt: skip
+                  f"{report.epochs_run}{realised_text}, fits {fit_cpu_s:.0f} CPU s",
+                  flush=True)  # fmt: skip
     return out
 
 
@@ -264,9 +284,9 @@ def main(argv=None) -> int:
     try:  # refuse a bad setting before any episode is run
         profile = load_profile(args.profile, args.config).override(overrides, source="flags")
         methods = screen_methods(args.methods)
-        if unknown := sorted(set(profile.supervisor_params) - set(PERSON_PARAMS)):
-            raise ConfigError(f"supervisor_params {unknown}: the screen's simulated human "
-                              f"takes {list(PERSON_PARAMS)}")  # fmt: skip
+        if unknown := sorted(set(profile.supervisor_params) - set(SCREEN_PARAMS)):
+            raise ConfigError(f"supervisor_params {unknown}: the screen's supervisors take "
+                              f"{list(SCREEN_PARAMS)}")  # fmt: skip
     except ConfigError as err:
         parser_.error(str(err))
     start = time.monotonic()

@@ -34,8 +34,8 @@ CLEARANCE = 0.015  # m kept between the hand and objects it is not pushing yet
 CONTACT_SLACK = 0.01  # m a blocking obstacle may overlap the hand's face as it goes in
 DEPTH_TOLERANCE = 0.03  # m: close enough to the sweep depth to sweep
 LATERAL_TOLERANCE = 0.012  # m: close enough to a lateral target to go in
-SPEED = 0.2  # m/s, the hand's top speed
-SWEEP_SPEED = 0.15  # m/s while sweeping
+SPEED = 0.2  # m/s, the hand's default top speed (Expert's top_speed)
+SWEEP_SPEED = 0.15  # m/s while sweeping at the default top speed (scaled with top_speed)
 GAIN = 4.0  # 1/s, proportional gain on hand position
 HEADING_GAIN = 2.0  # 1/s, proportional gain on the heading (target: facing +x)
 ROOM_WEIGHT = 10.0  # cost per metre of missing room beyond the lane
@@ -45,10 +45,22 @@ _HAND = world.HAND_HALF_WIDTH
 
 
 class Expert:
-    """`act(base_pose, object_poses) -> [vx, vy, wz]` in the base frame, within `limits`."""
+    """`act(base_pose, object_poses) -> [vx, vy, wz]` in the base frame, within `limits`.
 
-    def __init__(self, *, limits=(0.2, 0.2, 0.2)):
+    `top_speed` (m/s) is the hand's top speed; the sweep runs at 3/4 of it. The default is
+    the actuator limit itself, so a quarter of the vx labels sit at the limit, where injected
+    noise is clipped and a tanh head cannot reach: a protocol that wants the noise it asks for
+    runs the expert well inside the limits (docs/results/screen_speed/). `gain` (1/s) is the
+    proportional gain on the hand's position: a slower corrector (hsr_sim.human) uses less.
+    """
+
+    def __init__(self, *, limits=(0.2, 0.2, 0.2), top_speed: float = SPEED, gain: float = GAIN):
         self.limits = np.asarray(limits, dtype=np.float64)
+        for name, value in (("top_speed", top_speed), ("gain", gain)):
+            if isinstance(value, bool) or not 0.0 < float(value) <= 10.0:
+                unit = "m/s" if name == "top_speed" else "1/s"
+                raise ValueError(f"{name} must be in (0, 10] {unit}; got {value!r}")
+        self.speed, self.gain = float(top_speed), float(gain)
 
     def act(self, base_pose, object_poses) -> np.ndarray:
         """The command for base pose [x, y, theta] and (N, 7) object poses, goal first."""
@@ -65,7 +77,7 @@ class Expert:
         theta = float(np.arctan2(np.sin(base_pose[2]), np.cos(base_pose[2])))
         rotation = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
         lever = rotation @ world.GRIPPER_OFFSET
-        velocity = _hand_velocity(base_pose[:2] + lever, object_poses)
+        velocity = _hand_velocity(base_pose[:2] + lever, object_poses, self.speed, self.gain)
         # The base velocity that moves the fingertips at `velocity` while turning at `wz`.
         wz = float(np.clip(-HEADING_GAIN * theta, -self.limits[2], self.limits[2]))
         linear = rotation.T @ (velocity - wz * np.array([-lever[1], lever[0]]))
@@ -73,8 +85,8 @@ class Expert:
         return np.array([*(linear / scale), wz])
 
 
-def _hand_velocity(hand: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """World-frame fingertip velocity for fingertips at `hand` (x, y)."""
+def _hand_velocity(hand: np.ndarray, poses: np.ndarray, speed: float, gain: float) -> np.ndarray:
+    """World-frame fingertip velocity for fingertips at `hand` (x, y), `speed` at most."""
     goal = poses[0]
     regions = [
         object_footprint(name, pose)
@@ -94,7 +106,7 @@ def _hand_velocity(hand: np.ndarray, poses: np.ndarray) -> np.ndarray:
     ]
     static = [*regions, DIVIDER]  # what the arm must not be dragged sideways through
     if not blocking:
-        return _go_to(hand, np.array([goal[0] - STANDOFF, goal[1]]), static)
+        return _go_to(hand, np.array([goal[0] - STANDOFF, goal[1]]), static, speed, gain)
     at_depth = abs(hand[0] - depth) <= DEPTH_TOLERANCE
     bay = bay_interval(goal[1])
     sweeps = [_Sweep(hand, side, goal[1], lane_half, blocking, regions, bay) for side in (1, -1)]
@@ -103,10 +115,10 @@ def _hand_velocity(hand: np.ndarray, poses: np.ndarray) -> np.ndarray:
     else:
         sweep = min(sweeps, key=lambda s: s.cost)
     if not sweep.under_way(hand, at_depth):
-        return _go_to(hand, np.array([depth, sweep.entry]), static)
+        return _go_to(hand, np.array([depth, sweep.entry]), static, speed, gain)
     if at_depth:
-        return np.array([GAIN * (depth - hand[0]), sweep.side * SWEEP_SPEED])
-    return np.array([np.clip(GAIN * (depth - hand[0]), -SPEED, SPEED), 0.0])
+        return np.array([gain * (depth - hand[0]), sweep.side * speed * SWEEP_SPEED / SPEED])
+    return np.array([np.clip(gain * (depth - hand[0]), -speed, speed), 0.0])
 
 
 class _Sweep:
@@ -157,11 +169,11 @@ class _Sweep:
         )
 
 
-def _go_to(hand: np.ndarray, target: np.ndarray, regions) -> np.ndarray:
+def _go_to(hand: np.ndarray, target: np.ndarray, regions, speed: float, gain: float) -> np.ndarray:
     """Fingertip velocity toward `target` that never drags the arm sideways through objects."""
     lateral = target[1] - hand[1]
     if abs(lateral) <= LATERAL_TOLERANCE:
-        return np.clip(GAIN * (target - hand), -SPEED, SPEED)
+        return np.clip(gain * (target - hand), -speed, speed)
     # Moving sideways, the hand's leading face sweeps the band up to the target, at every
     # depth up to the fingertips; first back out in front of whatever is in that band.
     direction = np.sign(lateral)
@@ -173,8 +185,8 @@ def _go_to(hand: np.ndarray, target: np.ndarray, regions) -> np.ndarray:
     ]
     safe_depth = min(in_band, default=np.inf) - CLEARANCE
     if hand[0] > safe_depth:
-        return np.array([-SPEED, 0.0])
-    return np.array([0.0, np.clip(GAIN * lateral, -SPEED, SPEED)])
+        return np.array([-speed, 0.0])
+    return np.array([0.0, np.clip(gain * lateral, -speed, speed)])
 
 
 def rollout(env, expert: Expert, seed: int, *, noise_std: float = 0.0):

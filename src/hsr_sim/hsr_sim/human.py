@@ -17,6 +17,15 @@ A person is modelled by three figures, each a parameter (defaults from the liter
   deviation is that fraction of its size (signal-dependent motor noise: Harris & Wolpert 1998,
   Nature 394:780; force variability grows linearly with force, Schmidt et al. 1979).
 
+The person does not copy the expert's gain-4 corrections: with a delay, that loop hunts
+(4/s x 0.5 s is past the stability margin) and a delayed gain-4 expert finished 11-14 of 20
+demonstrations. People adapt their gain to their delay instead (McRuer & Jex 1967, the
+crossover model: the operator makes the open loop ~ w_c e^{-tau s}/s, w_c well below 1/tau), so
+the expert the person follows uses the gain whose crossover keeps a 45 degree phase margin at
+the person's effective delay tau = reaction_delay + half an update period: (pi/4)/tau, 1.57/s
+with the defaults (`adapted_gain`). Slower corrections than the expert's are the point: the
+paper's supervisors were people.
+
 Time is the sim's (observation stamps), so a lockstep sim gives the same supervisor per sim
 second as a real-time one, reproducibly for a `human_seed`. After an episode ends it presses
 `next` after `next_delay` seconds (wall clock), and `quit` after `episodes` ended episodes.
@@ -32,11 +41,21 @@ from dart_interface import names, qos
 from dart_interface.human import HumanSource
 from dart_interface.params import ParamSpec
 from dart_interface.status import EpisodeStatus
-from hsr_sim.supervisor import ExpertSource
+from hsr_sim.expert import GAIN
+from hsr_sim.supervisor import TOP_SPEED, ExpertSource
 
-__all__ = ["PersonModel", "SimulatedHuman"]
+__all__ = ["PersonModel", "SimulatedHuman", "adapted_gain"]
 
 BUFFER_S = 10.0  # s of the expert's labels kept for the delay
+PHASE_MARGIN = np.pi / 4  # rad the person keeps at crossover (McRuer & Jex 1967)
+
+
+def adapted_gain(reaction_delay: float, update_rate: float) -> float:
+    """The position gain (1/s) a person with this delay and update rate corrects with: the
+    crossover model's w_c = (pi/2 - PHASE_MARGIN) / tau, tau = delay + half an update period;
+    never more than the expert's own GAIN."""
+    tau = reaction_delay + 0.5 / update_rate
+    return float(min(GAIN, (np.pi / 2 - PHASE_MARGIN) / tau))
 
 
 class PersonModel:
@@ -49,6 +68,7 @@ class PersonModel:
                 f"{reaction_delay}, {update_rate}, {imprecision}"
             )
         self.delay, self.period, self.imprecision = reaction_delay, 1.0 / update_rate, imprecision
+        self.gain = adapted_gain(reaction_delay, update_rate)  # of the expert the person follows
         self.rng = np.random.default_rng(seed)
         self.reset()
 
@@ -87,6 +107,7 @@ class SimulatedHuman(HumanSource):
                   "presses next; -1: never", low=-1.0, high=600.0),
         ParamSpec("episodes", 0, "simulated: press quit once this many episodes ended; 0: never",
                   low=0, high=1_000_000),
+        TOP_SPEED,  # of the expert the person watches
     )  # fmt: skip
     KEY_HELP = "simulated human: no keys; it presses next after each episode (next_delay)"
 
@@ -99,7 +120,7 @@ class SimulatedHuman(HumanSource):
         self.episode = None  # the episode number being driven
         self.ended = set()
         self.timer = None
-        self.expert = ExpertSource(node, self._expert_label)
+        self.expert = ExpertSource(node, self._expert_label, gain=self.model.gain)
         node.create_subscription(DiagnosticStatus, names.EPISODE, self._episode_callback,
                                  qos.LATCHED_QOS)  # fmt: skip
         self.held.input = "simulated human: waiting for the first observation"

@@ -13,18 +13,24 @@ from sensor_msgs.msg import JointState
 
 from dart_interface import names
 from dart_interface.messages import stamp_key
-from hsr_sim.expert import Expert
+from dart_interface.params import ParamSpec
+from hsr_sim.expert import GAIN, SPEED, Expert
 
 BASE_JOINTS = ("base_x", "base_y", "base_theta")
 PENDING_LIMIT = 50  # unmatched observations kept while waiting for their partner
+TOP_SPEED = ParamSpec("top_speed", SPEED, "algorithmic/simulated: the expert hand's top speed, "
+                      "m/s (the sweep runs at 3/4 of it); the default is the actuator limit",
+                      low=0.01, high=10.0, read_only=True)  # fmt: skip
 
 
 class ExpertSource:
     """Labels from the expert, computed from joint states and object poses of one stamp."""
 
-    def __init__(self, node: Node, publish):
+    PARAMS = (TOP_SPEED,)
+
+    def __init__(self, node: Node, publish, gain: float = GAIN):
         self.node, self.publish = node, publish
-        self.expert = Expert()
+        self.expert = Expert(top_speed=node.get_parameter(TOP_SPEED.name).value, gain=gain)
         self.joints, self.objects = {}, {}  # stamp -> message, until its partner arrives
         node.create_subscription(JointState, names.JOINT_STATES, self.joints_callback, 10)
         node.create_subscription(PoseArray, names.OBJECTS, self.objects_callback, 10)
