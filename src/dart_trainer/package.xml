@@ -12,6 +12,9 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-rosbags</exec_depend>
+  <exec_depend>python3-pyarrow</exec_depend>
+  <exec_depend>python3-av</exec_depend>
+  <exec_depend>python3-h5py</exec_depend>
   <!-- message packages of the recorded topics, which replay publishes -->
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

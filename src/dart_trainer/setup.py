@@ -22,6 +22,7 @@ setup(
             "train = dart_trainer.offline:main",
             "policy = dart_trainer.policy:main",
             "trainer = dart_trainer.trainer:main",
+            "export = dart_trainer.export.cli:main",
         ],
     },
 )
