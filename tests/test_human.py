@@ -167,6 +167,8 @@ def _args(tmp_path, *argv):
         (["-p", "key_timeout"], "--source-param must be NAME:=VALUE"),
         (["--train-after", "1"], "--train-after must be >= 2"),
         (["--rate", "1000"], r"--rate must be in \[0.5, 200\]"),
+        # These wheels' Fast DDS has no security plugins: refused before any node starts.
+        (["--secure", "keystore"], r"^--secure: .* has no DDS-Security plugins"),
     ],
 )
 def test_the_session_refuses_bad_arguments_naming_them(tmp_path, argv, error):

@@ -163,10 +163,12 @@ class Process:
     """A node process started from `command`, in its own session, logging to a file."""
 
     def __init__(self, command: list[str], *, name: str, domain: int, log_dir=None,
-                 terminal: bool = False, append: bool = False):  # fmt: skip
+                 terminal: bool = False, append: bool = False,
+                 env: dict | None = None):  # fmt: skip
         """`terminal`: the process reads and writes the terminal this one runs in (stdin and
         stdout inherited: the keyboard teleop); its stderr (the ROS log) still goes to the log.
-        `append`: add to an existing log (a respawned node) instead of starting it afresh."""
+        `append`: add to an existing log (a respawned node) instead of starting it afresh.
+        `env`: more environment for this process (its DDS-Security enclave: security.py)."""
         self.name = name
         # Without a log_dir the log goes to a temporary directory of its own, removed when the
         # process leaves its `with` block cleanly (exit code 0, no exception) and kept otherwise,
@@ -174,7 +176,7 @@ class Process:
         self._own_log_dir = None if log_dir else Path(tempfile.mkdtemp(prefix="dart_teleop-"))
         log_dir = Path(log_dir or self._own_log_dir)
         self.log_path = log_dir / f"{name}.log"
-        env = {**os.environ, **graph_env(domain), "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, **graph_env(domain), **(env or {}), "PYTHONUNBUFFERED": "1"}
         env["RCUTILS_COLORIZED_OUTPUT"] = "0"
         self.command = command
         with open(self.log_path, "ab" if append else "wb") as log:
@@ -244,10 +246,11 @@ class NodeProcess(Process):
     """A node started with `node_command`, named by its executable."""
 
     def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None,
-                 args=(), terminal: bool = False, append: bool = False):  # fmt: skip
+                 args=(), terminal: bool = False, append: bool = False,
+                 env: dict | None = None):  # fmt: skip
         command = node_command(package, executable, params, remaps, args)
         super().__init__(command, name=executable, domain=domain, log_dir=log_dir,
-                         terminal=terminal, append=append)  # fmt: skip
+                         terminal=terminal, append=append, env=env)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -264,6 +267,7 @@ class NodeSpec:
     respawn_delay: float = 0.0  # s after its exit is noticed
     respawn_max_retries: int = -1  # restarts at most (-1: no limit)
     respawn_params: dict = field(default_factory=dict)  # on top of `params` when respawned
+    env: dict = field(default_factory=dict)  # more environment (its security enclave)
 
     def __post_init__(self):
         if self.respawn_delay < 0:
@@ -320,7 +324,7 @@ class Graph:
         params = {**spec.params, **spec.respawn_params} if respawn else spec.params
         return NodeProcess(
             spec.package, spec.executable, params, domain=self.domain, log_dir=self.log_dir,
-            args=spec.args, terminal=spec.terminal, append=respawn,
+            args=spec.args, terminal=spec.terminal, append=respawn, env=spec.env,
         )  # fmt: skip
 
     def __enter__(self):

@@ -29,10 +29,12 @@ Exit codes: 0 after a clean end, 1 when a node died for good, 2 on bad arguments
 """
 
 import argparse
+import os
 import secrets
 import signal
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -92,6 +94,14 @@ def parser() -> argparse.ArgumentParser:
     add("--foxglove", type=int, nargs="?", const=8765, default=None, metavar="PORT",
         help="also start the Foxglove bridge on ws://127.0.0.1:PORT (default 8765; "
         "docs/foxglove/dart_session_layout.json is the layout to open)")  # fmt: skip
+    add(
+        "--secure",
+        metavar="KEYSTORE",
+        type=Path,
+        default=None,
+        help="run every node with DDS-Security (Enforce) from KEYSTORE's enclaves "
+        "(launch_scripts/make_keystore.py); these wheels lack the plugins: docs/security.md",
+    )
     add("--joy-device", default=None, help="joy: start the gamepad reader on this device "
         "(/dev/input/js0 or /dev/input/eventN); else a joy driver must publish joy")  # fmt: skip
     add("--joy-config", default="xbox", help="joy: controller layout (default xbox)")
@@ -210,8 +220,22 @@ def plan(args) -> dict:
     if args.foxglove is not None:  # loopback only: the protocol has no authentication
         specs.append(NodeSpec("dart_bringup", "foxglove", {"port": args.foxglove}))
         foxglove = f"ws://127.0.0.1:{args.foxglove}"
+    secure_env = {}
+    if args.secure is not None:  # one enclave per node, and one for the session's own driver
+        from dart_bringup import security
+
+        try:
+            envs = security.secure_graph_env(args.secure, [s.executable for s in specs] +
+                                             ["session"])  # fmt: skip
+        except (security.SecurityError, security.SecurityUnavailable) as err:
+            text = str(err)
+            raise SessionError(
+                text if text.startswith("--secure") else f"--secure: {text}"
+            ) from None
+        specs = [replace(s, env=envs[s.executable]) for s in specs]
+        secure_env = envs["session"]
     return {"method": method, "spec": spec, "url": url, "offset": offset, "specs": specs,
-            "foxglove": foxglove}  # fmt: skip
+            "foxglove": foxglove, "secure_env": secure_env}  # fmt: skip
 
 
 def _first_seed(spec: SessionSpec, seed: int | None) -> int:
@@ -350,6 +374,7 @@ def main(argv=None) -> int:
         print(f"session: {err}", file=sys.stderr)
         return 2
     spec, specs = setup["spec"], setup["specs"]
+    os.environ.update(setup["secure_env"])  # the driver joins as /session (read at rclpy.init)
     log_dir = spec.dir.with_name(f".{spec.name}.logs")
     before = len(read_manifest(spec.dir).episodes) if spec.resume else 0  # resumed: recorded
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwinds into the cleanup below
