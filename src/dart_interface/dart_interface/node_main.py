@@ -9,7 +9,8 @@ callbacks: rclpy's own handler would raise KeyboardInterrupt wherever Python is,
 of a bag write or close too, and leave the recorder's bags half closed. Invalid start-up
 parameters (ValueError or rclpy's ParameterException from the node's constructor) exit 2 with
 the reason on stderr: a node running with settings other than the ones asked for would record
-mislabelled data. A node that steps on its own (replay) passes `step`: called after every
+mislabelled data; so do ROS arguments rcl cannot parse (`-p session:=` without a value).
+A node that steps on its own (replay) passes `step`: called after every
 spin, it returns the next spin's timeout, or None once the node is done. The exit code after
 a clean stop is the node's `exit_code` attribute when it has one (replay: 2 when the
 subscribers it waited for never came), else 0.
@@ -67,7 +68,13 @@ def run_node(
         return 0
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as err:  # rcl could not parse the --ros-args (`-p name:=` without a value)
+        print(f"{name}: invalid ROS arguments: {err}", file=sys.stderr)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        return 2
     try:
         node = factory()
     except (ValueError, ParameterException) as err:

@@ -10,7 +10,11 @@
 A parameter given on the command line that the table does not know (`width:=0` for
 `image_width`) is refused with the known names, not ignored. Choices are checked at start and
 on every later change; ranges are rclpy's (they hold for `ros2 param set` too); a read-only
-parameter cannot change after start.
+parameter cannot change after start. rclpy checks a changed value's type before any of the
+node's callbacks and answers "Wrong parameter type, expected 'Type.INTEGER' got 'Type.DOUBLE'"
+without saying which parameter; declare_parameters makes that reason start with the name
+(`seed: Wrong parameter type, ...; got 1.5`), so `ros2 param set` and SetParameters callers
+are told which field was refused.
 """
 
 from collections.abc import Sequence
@@ -100,7 +104,21 @@ def declare_parameters(node, specs: Sequence[ParamSpec]) -> dict[str, Any]:
         return SetParametersResult(successful=True)
 
     node.add_on_set_parameters_callback(validate)
+    _name_type_errors(node)
     return {k: ([] if v is None else v) for k, v in values.items()}
+
+
+def _name_type_errors(node) -> None:
+    """Prefix rclpy's nameless type refusals with the parameter's name (see the docstring)."""
+    apply = node._apply_descriptor  # rclpy's per-parameter check, used by every set path
+
+    def apply_named(parameter, descriptor=None, check_read_only=True):
+        result = apply(parameter, descriptor, check_read_only)
+        if not result.successful and result.reason.startswith("Wrong parameter type"):
+            result.reason = f"{parameter.name}: {result.reason}; got {parameter.value!r}"
+        return result
+
+    node._apply_descriptor = apply_named
 
 
 def help_text(specs: Sequence[ParamSpec]) -> str:

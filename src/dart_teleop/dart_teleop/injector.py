@@ -8,6 +8,10 @@
 
 Every parameter change, from the command line, `ros2 param set` or a Sigma message, goes
 through one validating callback; a refused change leaves the noise model in force untouched.
+Besides finite, symmetric and PSD (dart_interface.sigma), a Sigma whose standard deviation on
+an axis exceeds SIGMA_STD_MAX_FACTOR times that axis' actuator limit is refused: such noise
+is all clipping, not a Gaussian around the label. A label that is not finite, or whose
+header.frame_id is neither the base frame nor empty, is not executed (an error, counted).
 
 Start-up (DDS matches a writer and a reader each on its own side): with
 wait_for_subscribers:=N the executed commands are held (the newest per stamp, noise already
@@ -33,7 +37,14 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from dart_interface import names, qos
-from dart_interface.actions import ACTION_DIM, MAX_ANGULAR, MAX_LINEAR, limits
+from dart_interface.actions import (
+    ACTION_DIM,
+    ACTION_NAMES,
+    BASE_FRAME,
+    MAX_ANGULAR,
+    MAX_LINEAR,
+    limits,
+)
 from dart_interface.messages import action_to_twist, sigma_from_msg, stamp_key, twist_to_action
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
@@ -44,13 +55,15 @@ from dart_teleop.noise import NOISE_MODES, NoiseConfig, make_noise_model
 PENDING_LIMIT = 200  # labels (dagger) or robot commands kept while waiting for their partner
 MATCH_TIMEOUT = 10.0  # s of wall time the first commands wait for wait_for_subscribers
 HOLD_PERIOD = 0.02  # s between checks of the match count while holding
+SIGMA_STD_MAX_FACTOR = 10.0  # the largest std of Sigma on an axis, in actuator limits
 
 
 PARAMS = (
     ParamSpec("mode", "none", "noise model applied to the supervisor's label",
               choices=tuple(sorted(NOISE_MODES))),
     ParamSpec("sigma", [0.0] * ACTION_DIM**2, "noise covariance over [vx, vy, wz], 9 doubles "
-              "row-major: finite, symmetric, positive semi-definite"),
+              "row-major: finite, symmetric, positive semi-definite, each axis' std at most 10 "
+              "actuator limits"),
     ParamSpec("epsilon", 0.1, "epsilon_greedy: probability of a random other discrete action",
               low=0.0, high=1.0),
     ParamSpec("beta", 0.5, "dagger: probability of executing the supervisor, else the robot",
@@ -129,13 +142,15 @@ class Injector(Node):
         """The noise config of the current parameters with `overrides`; ValueError if invalid."""
         value = {name: self.get_parameter(name).value for name in NAMES}
         value.update(overrides)
-        return NoiseConfig(
+        config = NoiseConfig(
             mode=value["mode"],
             sigma=sigma_from_flat(value["sigma"]),
             epsilon=value["epsilon"],
             beta=value["beta"],
             limits=limits(value["max_linear"], value["max_angular"]),
         )
+        _check_sigma_scale(config.sigma, config.limits)
+        return config
 
     def validate_callback(self, params: list[Parameter]) -> SetParametersResult:
         try:
@@ -205,6 +220,15 @@ class Injector(Node):
                 f"label stamped {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} is not "
                 f"finite ({label.tolist()}): not executed "
                 f"({self.rejected_labels} rejected so far)",
+                throttle_duration_sec=1.0,
+            )
+            return
+        if msg.header.frame_id not in ("", BASE_FRAME):
+            self.rejected_labels += 1
+            self.get_logger().error(
+                f"label stamped {msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d} has "
+                f"header.frame_id {msg.header.frame_id!r}; expected {BASE_FRAME!r} (or empty): "
+                f"not executed ({self.rejected_labels} rejected so far)",
                 throttle_duration_sec=1.0,
             )
             return
@@ -302,6 +326,19 @@ class Injector(Node):
         held, self._held = list(self._held.values()), {}
         for msg in held:
             self._pub.publish(msg)
+
+
+def _check_sigma_scale(sigma: np.ndarray, axis_limits: np.ndarray) -> None:
+    """ValueError when Sigma's std on an axis exceeds SIGMA_STD_MAX_FACTOR actuator limits."""
+    std = np.sqrt(np.diag(sigma))
+    high = SIGMA_STD_MAX_FACTOR * np.asarray(axis_limits, dtype=float)
+    for name, value, most in zip(ACTION_NAMES, std, high, strict=True):
+        if value > most:
+            raise ValueError(
+                f"sigma: std on {name} is {value:.4g}; expected at most {most:.4g} "
+                f"({SIGMA_STD_MAX_FACTOR:g} x the actuator limit: beyond it every command is "
+                f"clipped)"
+            )
 
 
 def _trim(pending: dict) -> None:

@@ -125,6 +125,8 @@ class JoyMapping:
         for i, value in enumerate(axes):
             if not math.isfinite(value):
                 return f"axes[{i}] must be finite; got {value}"
+            if abs(value) > 1.0 + 1e-6:  # sensor_msgs/Joy: axes are in [-1, 1]
+                return f"axes[{i}] must be in [-1, 1]; got {value}"
         for name in ("axis_linear_x", "axis_linear_y", "axis_angular_yaw"):
             index = getattr(self, name)
             if index >= len(axes):

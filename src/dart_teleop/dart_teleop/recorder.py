@@ -20,6 +20,7 @@ a running session) records from the sim's next episode on: the rest of that one,
 the dead recorder wrote (now repaired), goes to no bag (counted as unassigned).
 """
 
+import re
 import shutil
 import sys
 import time
@@ -38,12 +39,12 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from dart_interface import names
-from dart_interface.manifest import EpisodeRecord, ManifestError
+from dart_interface.manifest import LOADABLE, EpisodeRecord, ManifestError
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.qos import LATCHED_QOS
 from dart_interface.status import EpisodeStatus, RecorderStatus
-from dart_teleop.bag import STORAGES, EpisodeBag
+from dart_teleop.bag import STORAGES, EpisodeBag, summarize
 from dart_teleop.cdr import bag_qos, header_stamp
 from dart_teleop.router import ROLES, EpisodeRouter, Topics
 from dart_teleop.session import Session, check_data_dir, repair_session
@@ -81,6 +82,7 @@ TOPICS = {
     names.OBJECTS: (PoseArray, "geometry_msgs/msg/PoseArray", DEEP),
 }
 STATUS_PERIOD = 0.1  # s between checks of the matched publishers
+SESSION_NAME = re.compile(r"[A-Za-z0-9._-]+")  # one directory name, nothing that climbs out
 
 
 class Recorder(Node):
@@ -91,7 +93,7 @@ class Recorder(Node):
         p = declare_parameters(self, PARAMS)
         self.storage, self.flush_period = p["storage"], p["flush_period"]
         self.min_free = p["min_free_mb"] * 2**20
-        name = p["session"] or time.strftime("session_%Y%m%d_%H%M%S")
+        name = check_session_name(p["session"]) or time.strftime("session_%Y%m%d_%H%M%S")
         root = Path(p["data_dir"]).expanduser().resolve() / name
         check_data_dir(root.parent)
         free = shutil.disk_usage(root.parent).free
@@ -249,7 +251,11 @@ class Recorder(Node):
         self.session.put(record)
 
     def stop(self, reason: str, error: OSError | None) -> None:
-        self.get_logger().error(f"recording stopped: {reason}")
+        root = self.session.root
+        self.get_logger().error(
+            f"recording stopped: {reason} (data_dir {root.parent}); what was flushed stays: "
+            f"`ros2 run dart_teleop recorder --repair {root}` salvages it once there is room"
+        )
         if error is not None:
             self.get_logger().error(f"could not close the session cleanly: {error}")
         self.bags.clear()  # any still open stay as they are on disk, for --repair
@@ -363,6 +369,49 @@ def open_episodes_note(root: Path) -> str:
             f"`ros2 run dart_teleop recorder --repair {root}`")  # fmt: skip
 
 
+def check_session_name(name: str) -> str:
+    """`name` when it is one plain directory name inside data_dir; else ValueError naming it."""
+    if name and (not SESSION_NAME.fullmatch(name) or name in (".", "..")):
+        raise ValueError(
+            f"session must be one directory name inside data_dir (letters, digits, '.', '_', "
+            f"'-'; not '.' or '..', no '/'); got {name!r}"
+        )
+    return name
+
+
+def reopen_unreadable(root: Path, log=print) -> list[str]:
+    """Hand the closed episodes whose bags cannot be read to repair_session as unclosed ones.
+
+    An episode listed `complete` (or `repaired`) whose metadata.yaml is gone or whose bag
+    does not read (truncated, corrupt) is marked `recording` again, its metadata.yaml (if
+    any) renamed to metadata.yaml.unreadable, so that --repair salvages what it holds and
+    keeps the bag as it was under broken/. Returns their directory names.
+    """
+    session = Session.open(root)
+    reopened = []
+    for record in session.manifest.episodes:
+        bag = session.root / record.dir
+        if record.status not in LOADABLE or not bag.is_dir():
+            continue
+        metadata = bag / "metadata.yaml"
+        try:
+            if not metadata.exists():
+                raise ValueError("no metadata.yaml")
+            summarize(bag)
+            continue
+        except Exception as err:  # rosbags raises many kinds for a corrupt bag
+            why = str(err) or type(err).__name__
+        if metadata.exists():
+            metadata.rename(bag / "metadata.yaml.unreadable")
+        record.note = " ".join([record.note, f"was {record.status} but unreadable: {why};"])
+        record.status = "recording"
+        reopened.append(record.dir)
+        log(f"{record.dir}: listed closed but unreadable ({why}): salvaging it")
+    if reopened:
+        session.save()
+    return reopened
+
+
 def main(args=None):
     argv = sys.argv[1:] if args is None else list(args)
     if argv[:1] == ["--repair"]:
@@ -370,6 +419,7 @@ def main(args=None):
             print("usage: recorder --repair SESSION_DIR", file=sys.stderr)
             return 2
         try:
+            reopen_unreadable(Path(argv[1]))
             repaired = repair_session(Path(argv[1]))
         except ManifestError as err:
             print(f"recorder --repair: {err}", file=sys.stderr)

@@ -13,6 +13,10 @@ be paired, and why; a pair holding a NaN or an infinity is not kept either, and 
 The base pose of a frame, [base_x, base_y, base_theta] (by joint name) from the
 hsr/joint_states stamped like its image (the observation it describes, whatever the offset),
 is NaN where the bag has none (the report counts those samples: `samples_without_pose`).
+An episode whose bag cannot be read (truncated, no metadata.yaml, missing, images of another
+size than the first episode's) stops the load with one DatasetError naming every such
+episode, not only the first; with `skip_unreadable` those are skipped instead and listed in
+the report (`skipped`, status `unreadable: <why>`), so the rest trains and says what it left.
 
     data = load_session(["data/s1", "data/s2"], label_offset=5)
     data.images[j], data.labels[j], data.executed[j], data.sigma[j], data.episode[j]
@@ -25,7 +29,7 @@ import os
 import sqlite3
 import struct
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -244,24 +248,50 @@ def iter_episodes(paths, *, label_offset: int = 0) -> Iterator[Episode]:
     return _read_all(list_episodes(paths)[0], label_offset)
 
 
-def _read_all(entries: list[EpisodeEntry], label_offset: int) -> Iterator[Episode]:
+def _read_all(entries: list[EpisodeEntry], label_offset: int,
+              unreadable: list | None = None) -> Iterator[Episode]:  # fmt: skip
+    """The episodes of `entries`; with a list `unreadable`, one that cannot be read is
+    appended to it as (entry, reason) instead of raising, and the rest are still read."""
     first = None  # (bag, image shape) of the first episode with images
     for entry in entries:
-        episode = read_episode(entry, label_offset=label_offset)
-        shape = episode.images.shape[1:]
+        try:
+            episode = read_episode(entry, label_offset=label_offset)
+            shape = episode.images.shape[1:]
+            if episode.report.images and first is not None and shape != first[1]:
+                raise DatasetError(f"{entry.path}: images are {_hw(shape)}; "
+                                   f"{first[0]} has {_hw(first[1])}")  # fmt: skip
+        except DatasetError as err:
+            if unreadable is None:
+                raise
+            unreadable.append((entry, str(err)))
+            continue
         if episode.report.images and first is None:
             first = (entry.path, shape)
-        elif episode.report.images and shape != first[1]:
-            raise DatasetError(f"{entry.path}: images are {_hw(shape)}; "
-                               f"{first[0]} has {_hw(first[1])}")  # fmt: skip
         yield episode
 
 
-def load_session(paths, *, label_offset: int = 0) -> Dataset:
-    """All loadable episodes of one or several sessions, concatenated."""
+def load_session(paths, *, label_offset: int = 0, skip_unreadable: bool = False) -> Dataset:
+    """All loadable episodes of one or several sessions, concatenated.
+
+    DatasetError naming every episode that cannot be read, unless `skip_unreadable`: then
+    they are left out and listed in `report.skipped` with status `unreadable: <why>`.
+    """
     _check_offset(label_offset)
     load, skipped = list_episodes(paths)
-    episodes = list(_read_all(load, label_offset))
+    unreadable = []
+    episodes = list(_read_all(load, label_offset, unreadable))
+    if unreadable and not skip_unreadable:
+        lines = [f"  {reason}" for _, reason in unreadable]
+        raise DatasetError(
+            f"{len(unreadable)} of {len(load)} episodes cannot be read:\n"
+            + "\n".join(lines)
+            + "\n(skip_unreadable / train --skip-unreadable trains on the others and lists "
+            "these; `ros2 run dart_teleop recorder --repair SESSION_DIR` salvages what it can)"
+        )
+    skipped = [*skipped, *(replace(e, status=f"unreadable: {why}") for e, why in unreadable)]
+    if not episodes:
+        raise DatasetError(f"{', '.join(map(str, _as_paths(paths)))}: no episode could be "
+                           f"read ({len(unreadable)} unreadable)")  # fmt: skip
     shape = next((e.images.shape[1:] for e in episodes if e.report.images), (0, 0, 3))
 
     def cat(name, tail=()):

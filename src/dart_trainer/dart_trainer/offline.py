@@ -17,7 +17,7 @@ used for Sigma), so that the policy trains on every fitted episode; without them
 import argparse
 import json
 import sys
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +45,7 @@ class RoundResult:
     train_loss: float
     val_loss: float | None
     train_wall_s: float
+    skipped: list = field(default_factory=list)  # "path (status)" of episodes not read
 
 
 def learner_config(trunk: str, pose_input: bool, images) -> PolicyConfig | None:
@@ -88,6 +89,7 @@ def train_round(
     val_sessions=(),
     trunk: str = "",
     pose_input: bool = False,
+    skip_unreadable: bool = False,
 ) -> RoundResult:
     """Fit on the non-held-out episodes of `sessions`, estimate and scale Sigma on the rest.
 
@@ -95,11 +97,13 @@ def train_round(
     Sigma_hat; without a reference this round's estimate is the first. `heldout_fraction` 0
     fits on everything and estimates nothing (the final policy of the protocol). With
     `val_sessions`, the fit stops early on their episodes and trains on every fitted one.
-    `trunk` and `pose_input` choose the learner (learner_config).
+    `trunk` and `pose_input` choose the learner (learner_config). `skip_unreadable` leaves
+    out the episodes whose bags cannot be read (load_session), else they are an error.
     """
     config = train_config or TrainConfig(progress=False)
-    data = load_session(sessions, label_offset=label_offset)
-    val = load_session(val_sessions, label_offset=label_offset) if val_sessions else None
+    data = load_session(sessions, label_offset=label_offset, skip_unreadable=skip_unreadable)
+    val = (load_session(val_sessions, label_offset=label_offset,
+                        skip_unreadable=skip_unreadable) if val_sessions else None)  # fmt: skip
     if val is not None and not len(val):
         raise ValueError(f"val_sessions {[str(v) for v in val_sessions]} hold no (image, label) "
                          f"pair: {val.report.summary()}")  # fmt: skip
@@ -170,6 +174,7 @@ def train_round(
         train_loss=float(report.train_loss[report.best_epoch]),
         val_loss=report.best_val_loss,
         train_wall_s=report.wall_s,
+        skipped=[f"{e.path} ({e.status})" for e in data.report.skipped],
     )
     (Path(path) / "round.json").write_text(json.dumps(asdict(result), indent=2))
     return result
@@ -241,6 +246,10 @@ def main(argv=None) -> int:
         default=0,
         help="pair each image with the label k frames later (human delay)",
     )
+    parser.add_argument(
+        "--skip-unreadable", action="store_true",
+        help="train without the episodes whose bags cannot be read (truncated, no metadata), "
+        "listing them; default: they are an error")  # fmt: skip
     parser.add_argument("--epochs", type=int, default=30, help="most training epochs")
     parser.add_argument("--seed", type=int, default=0, help="training seed")
     parser.add_argument("--device", default="cpu", help="torch device: cpu, cuda, ...")
@@ -266,10 +275,13 @@ def main(argv=None) -> int:
             val_sessions=args.val_sessions,
             trunk=args.trunk,
             pose_input=args.pose_input,
+            skip_unreadable=args.skip_unreadable,
         )
     except (DatasetError, ValueError, FileExistsError) as err:
         print(f"train: {err}", file=sys.stderr)
         return 2
+    for line in result.skipped:
+        print(f"train: skipped {line}", file=sys.stderr)
     print(f"checkpoint: {result.checkpoint}")
     print(f"fit on {len(result.trained_on)} episodes; Sigma estimated on {result.heldout}")
     if result.sigma is not None:
