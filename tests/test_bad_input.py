@@ -517,15 +517,10 @@ def test_the_policy_does_not_answer_an_image_it_cannot_use(policy_node, bad, rea
     assert bad.header.stamp.sec not in probe.answers
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="open: policy.py reshapes msg.data without checking "
-    "step and the data size; the ValueError kills the node (fix in policy.py)",
-)
 @pytest.mark.parametrize(
     "bad",
-    [image(3, step=3 * 32 + 4), image(4, size=100)],
-    ids=["wrong step", "data shorter than height x step"],
+    [image(3, step=3 * 32 - 3), image(4, size=100)],
+    ids=["step shorter than a row", "data shorter than height x step"],
 )
 def test_the_policy_refuses_an_image_whose_step_or_size_does_not_hold_it(policy_node, bad):
     node, probe = policy_node

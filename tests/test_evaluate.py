@@ -55,20 +55,18 @@ def test_in_process_evaluation_gives_the_graphs_outcomes(tmp_path, checkpoint):
     local_starts = [(s["seed"], s["success"], s["steps"]) for s in local.starts]
     assert local_starts == graph_starts
     assert (local.successes, local.trials) == (graph["successes"], graph["trials"])
-    # Step by step, the same commands on the same states: every command the graph recorded is
-    # the in-process one of the same step. (Under load the recorder may miss a pair, e.g. the
-    # first command before its subscription matched the policy's publisher, or the final
-    # observation's image after the bag closed: issue 12's zero-drop target. So the recorded
-    # commands are matched in order as a subsequence, at most 2 missing per episode.)
+    # Step by step, the same commands on the same states: every command of every step is
+    # recorded, and it is the in-process one (issue 12: the policy holds its first commands
+    # until the sim and the recorder have matched its writer; the lockstep camera writer
+    # keeps every image until the recorder has it).
     data = load_session(tmp_path / "data" / f"eval_{method.id}_s0")
     for k, commands in enumerate(local.commands):
         recorded = data.executed[data.episode == k]
-        assert len(commands) - 2 <= len(recorded) <= len(commands), k
-        rest = iter(commands)
-        for row in recorded:
-            assert any(np.allclose(row, c, rtol=0, atol=1e-12) for c in rest), (k, row)
-    if len(data) == sum(map(len, local.commands)):
-        assert local.robot_loss == pytest.approx(graph["robot_loss"], rel=1e-9)
+        assert len(recorded) == len(commands), k
+        np.testing.assert_allclose(recorded, np.asarray(commands), rtol=0, atol=1e-12)
+    assert local.robot_loss == pytest.approx(graph["robot_loss"], rel=1e-9)
+    policy_log = next(tmp_path.rglob("policy.log")).read_text()
+    assert "hsr/cmd_vel: wait_for_subscribers=2 matched" in policy_log, policy_log
     # Not a degenerate policy: it moves the robot and its commands vary with what it sees.
     assert np.abs(data.executed).mean(axis=0).max() > 0.01
     assert data.executed.std(axis=0).max() > 1e-3

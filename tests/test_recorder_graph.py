@@ -379,7 +379,7 @@ def test_the_first_observation_waits_for_the_sims_own_matches(domain, ros_contex
 # --- start-up races: the graphs wait for their own subscriptions (issue 12) -----------------
 def waits(specs) -> dict:
     return {s.executable: s.params.get("wait_for_subscribers") for s in specs
-            if s.executable in ("sim", "injector")}  # fmt: skip
+            if s.executable in ("sim", "injector", "policy")}  # fmt: skip
 
 
 def test_every_graph_builder_counts_its_own_listeners(tmp_path):
@@ -389,8 +389,13 @@ def test_every_graph_builder_counts_its_own_listeners(tmp_path):
     assert waits(collection_graph(session, **plain)) == {"sim": 1, "injector": 2}
     trainer = {"sessions": ["x"], "out_dir": str(tmp_path)}
     dagger = collection_graph(session, **plain, extra=dagger_nodes("c", trainer))
-    assert waits(dagger) == {"sim": 2, "injector": 2}
-    assert waits(evaluation_graph(session, seed=0, horizon=5, checkpoint="c")) == {"sim": 2}
+    # The policy's output: in DAgger dart/robot/cmd_vel (the recorder, and the injector once
+    # it mixes); in evaluation hsr/cmd_vel (the sim and the recorder).
+    assert waits(dagger) == {"sim": 2, "injector": 2, "policy": 1}
+    mixing = {**plain, "injector": {"mode": "dagger"}}
+    assert waits(collection_graph(session, **mixing, extra=dagger_nodes("c")))["policy"] == 2
+    evaluation = evaluation_graph(session, seed=0, horizon=5, checkpoint="c")
+    assert waits(evaluation) == {"sim": 2, "policy": 2}
     human = {"source": "console", "source_params": {}, "injector": {"mode": "none"}}
     console = session_graph(session, **human, sim={}, console={"port": 0}, respawn=(1.0, 2))
     assert waits(console) == {"sim": 2, "injector": 3}
@@ -447,9 +452,9 @@ def test_a_collection_graph_records_its_first_episode_from_the_first_step(tmp_pa
     assert images[0] == labels[0] == executed[0] == first, (images[:3], labels[:3], first)
     # Every observation (the terminal one too) answered, each command recorded.
     assert len(labels) == len(executed) == 26 and labels == executed
-    # Images: a starved recorder can still miss one mid-episode when the lockstep sim runs
-    # 10 images ahead of it (the camera writer's depth; not a start-up race): see issue 12.
-    assert set(images) <= set(labels), images
+    # Every image too: the lockstep sim's camera writer keeps each image until the recorder
+    # has acknowledged it, however far a starved recorder falls behind (issue 12).
+    assert images == labels, sorted(set(labels) - set(images))
     injector = (logs / "injector.log").read_text()
     assert "hsr/cmd_vel: 2 matched subscriptions" in injector, injector  # sim and recorder
     assert "starting anyway" not in (logs / "sim.log").read_text()  # the count was reached

@@ -1,14 +1,21 @@
-"""The sim node's parameters and command handling, in-process with real rclpy."""
+"""The sim node's parameters and command handling, in-process with real rclpy; and its
+lockstep camera against a starved reader in a process of its own, over real DDS."""
 
+import os
 import re
+import signal
 import subprocess
+import sys
 
 import pytest
 from geometry_msgs.msg import TwistStamped
 from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from dart_bringup.launch import ros_args
+from dart_bringup.launch import NodeProcess, ros_args
+from dart_bringup.probe import SimProbe
+from dart_interface import names
 from hsr_sim.sim_node import Sim
 
 
@@ -100,3 +107,77 @@ def test_bad_start_up_parameters_exit_with_the_reason(domain, params, reason):
     )
     assert run.returncode == 2, run.stderr
     assert re.search(reason, run.stderr) and "invalid start-up parameters" in run.stderr
+
+
+def test_lockstep_observations_are_kept_until_acknowledged_real_time_keeps_the_last_10(
+    sim, ros_context
+):
+    # A keep-last writer drops its oldest sample, acknowledged or not (issue 12).
+    for pub in (sim.image_pub, sim.info_pub, sim.joints_pub, sim.objects_pub):
+        assert pub.qos_profile.history == HistoryPolicy.KEEP_ALL, pub.topic_name
+        assert pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE, pub.topic_name
+    real_time = Sim(context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)])
+    try:
+        profile = real_time.image_pub.qos_profile
+        assert (profile.history, profile.depth) == (HistoryPolicy.KEEP_LAST, 10)
+    finally:
+        real_time.env.close()
+        real_time.destroy_node()
+
+
+# A reader in a process of its own, which the test starves (SIGSTOP) while the sim runs on.
+READER = """
+import signal, sys, rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Image
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+node = rclpy.create_node("starved_reader")
+out = open(sys.argv[1], "a", buffering=1)
+deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+node.create_subscription(Image, "hsr/head_camera/image_raw",
+    lambda m: out.write(f"{m.header.stamp.sec} {m.header.stamp.nanosec}\\n"), deep)
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+while True:
+    rclpy.spin_once(node, timeout_sec=0.1)
+"""
+
+
+@pytest.mark.graph
+def test_a_starved_reader_gets_every_lockstep_image(domain, ros_context, tmp_path):
+    """The lockstep sim runs 30 steps ahead of a reader it cannot reach (stopped), 4 times
+    over; every image it published still reaches that reader (keep-last 10 lost most)."""
+    stamps = tmp_path / "stamps.txt"
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+    reader = subprocess.Popen([sys.executable, "-c", READER, str(stamps)], env=env)
+    params = {"lockstep": True, "horizon": 500, "wait_for_subscribers": 2}
+    try:
+        with NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path):
+            probe = SimProbe(ros_context)
+            try:
+                drive = probe.node.create_publisher(TwistStamped, names.EXECUTED_CMD, 10)
+                probe.wait(lambda: probe.images, 60, "the first observation")
+                for _ in range(4):  # 4 x 30 steps, the reader stopped while the sim runs 30 ahead
+                    reader.send_signal(signal.SIGSTOP)
+                    probe.feed_labels(drive, steps=30)
+                    reader.send_signal(signal.SIGCONT)
+                    probe.spin_for(0.15)
+                sent = set(probe.images)
+
+                def received():
+                    lines = stamps.read_text().split("\n") if stamps.exists() else []
+                    return {tuple(map(int, line.split())) for line in lines if line}
+
+                # A sample lost in transport comes again on the writer's next heartbeat.
+                probe.spin_until(lambda: sent <= received(), 10)
+            finally:
+                probe.destroy()
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        reader.terminate()
+        try:
+            reader.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            reader.kill()
+    assert len(sent) == 121  # the first observation and 120 steps
+    assert sorted(sent - received()) == []

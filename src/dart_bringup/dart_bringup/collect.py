@@ -20,7 +20,13 @@ import time
 from pathlib import Path
 
 from dart_bringup.driver import run_graph
-from dart_bringup.graphs import STOP_FIRST, SessionSpec, collection_graph
+from dart_bringup.graphs import (
+    STOP_FIRST,
+    SessionSpec,
+    collection_graph,
+    image_listeners,
+    label_listeners,
+)
 from dart_bringup.launch import ChildDied, free_domain
 from dart_interface.actions import MAX_ANGULAR, MAX_LINEAR
 from dart_interface.manifest import ManifestError, read_manifest
@@ -146,7 +152,7 @@ def main(argv=None) -> int:
         try:
             with run_graph(specs, domain=domain, log_dir=log_dir, stop_first=STOP_FIRST) as driver:
                 driver.publish_sigma(args.sigma)
-                driver.wait_ready()
+                driver.wait_ready(image_listeners(specs), label_listeners=label_listeners(specs))
                 for k in range(args.episodes):
                     ended.append(driver.run_episode(k, args.episode_timeout))
                     last, wins = ended[-1], sum(s.success for s in ended)

@@ -1,7 +1,8 @@
 """The driver of a launched graph (collect, the experiment's phases), on the shared probes.
 
-Driver     runs episodes of a launched graph: waits for it to connect, resets, waits for the
-           recorder to close what it recorded, retrains through the trainer node
+Driver     runs episodes of a launched graph: waits for it to connect (the teleop's labels
+           too: its status's `listeners`), resets, waits for the recorder to close what it
+           recorded, retrains through the trainer node
 run_graph  starts a graph and yields its Driver; stops every node on the way out
 """
 
@@ -20,7 +21,7 @@ from dart_bringup.probe import RECORDED, EpisodeProbe
 from dart_interface import names, qos
 from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import sigma_to_msg
-from dart_interface.status import EpisodeStatus, TrainerStatus
+from dart_interface.status import EpisodeStatus, TeleopStatus, TrainerStatus
 
 __all__ = ["Driver", "run_graph"]
 
@@ -40,18 +41,28 @@ class Driver(EpisodeProbe):
         self.trainer = TrainerStatus()  # the trainer's latest dart/trainer/status
         self.subscribe(DiagnosticStatus, names.TRAINER_STATUS, self._trainer, qos.LATCHED_QOS)
         self.train_client = self.node.create_client(Trigger, names.TRAIN)
+        self.teleop = None  # the teleop's latest dart/teleop/status
+        self.subscribe(DiagnosticStatus, names.TELEOP_STATUS, self._teleop, qos.LATCHED_QOS)
 
     def _trainer(self, msg) -> None:
         self.trainer = TrainerStatus.from_msg(msg)
 
+    def _teleop(self, msg) -> None:
+        self.teleop = TeleopStatus.from_msg(msg)
+
     def publish_sigma(self, sigma) -> None:
         self.sigma_pub.publish(sigma_to_msg(np.reshape(sigma, (3, 3))))
 
-    def wait_ready(self, image_listeners: int = 1, recorded=RECORDED, trainer=False) -> None:
+    def wait_ready(
+        self, image_listeners: int = 1, recorded=RECORDED, trainer=False, label_listeners=0
+    ) -> None:
         """Until the graph is connected, as this driver sees it and as the recorder does.
 
         `image_listeners`: nodes that must hear the camera before the first reset (the
-        recorder, and the policy where there is one); `trainer`: wait for its train service.
+        recorder, and the policy where there is one); `trainer`: wait for its train service;
+        `label_listeners`: subscriptions the teleop's label writer must have matched itself
+        (its status's `listeners`; graphs.label_listeners), else the first labels of episode
+        0 are lost to the injector or the recorder.
         """
 
         def connected():
@@ -63,6 +74,10 @@ class Driver(EpisodeProbe):
                 and self.node.count_subscribers(names.EXECUTED_CMD) >= 2
                 and self.node.count_subscribers(names.IMAGE) >= image_listeners
                 and (not trainer or self.train_client.service_is_ready())
+                and (
+                    label_listeners == 0
+                    or (self.teleop is not None and self.teleop.listeners >= label_listeners)
+                )
             )
 
         self.wait(connected, 60, "the graph to connect")

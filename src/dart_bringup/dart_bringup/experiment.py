@@ -37,6 +37,7 @@ from dart_bringup.graphs import (
     dagger_nodes,
     evaluation_graph,
     image_listeners,
+    label_listeners,
     recorded_topics,
 )
 from dart_bringup.launch import free_domain
@@ -99,6 +100,7 @@ class Experiment:
                 image_listeners(specs),
                 recorded_topics(specs),
                 trainer=any(spec.executable == "trainer" for spec in specs),
+                label_listeners=label_listeners(specs),
             )
             for k in range(episodes):
                 driver.run_episode(k, EPISODE_TIMEOUT)

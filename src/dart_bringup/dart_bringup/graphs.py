@@ -19,8 +19,10 @@ before then is lost to the bag (a lockstep episode is over in a second or two). 
 therefore tells the sim how many camera subscriptions to wait for before an episode's first
 observation (`wait_for_subscribers`: image_listeners, counted from the graph's own specs) and
 the injector how many hsr/cmd_vel subscriptions to wait for before its first executed
-command (command_listeners). A miscount never hangs a graph: both give up after their
-MATCH_TIMEOUT (10 s) with a warning naming the parameter and the count they did match.
+command (command_listeners), and the policy how many subscriptions of its output to wait for
+before its first command (policy_listeners: in evaluation hsr/cmd_vel's, in DAgger
+dart/robot/cmd_vel's). A miscount never hangs a graph: each gives up after its MATCH_TIMEOUT
+(10 s) with a warning naming the parameter and the count it did match.
 Parameters given by the caller (a session's `sim`, a collection's `injector`) win. The labels
 are the teleop's: whoever resets waits until its status's `listeners` reach label_listeners.
 """
@@ -41,6 +43,7 @@ __all__ = [
     "evaluation_graph",
     "image_listeners",
     "label_listeners",
+    "policy_listeners",
     "recorded_topics",
     "session_graph",
 ]
@@ -50,6 +53,7 @@ STOP_FIRST = ("teleop", "policy", "injector", "sim")  # then the rest, newest fi
 CAMERA_READERS = ("recorder", "policy", "console")
 COMMAND_READERS = ("sim", "recorder", "console")
 LABEL_READERS = ("injector", "recorder", "console")
+ROBOT_READERS = ("recorder",)  # dart/robot/cmd_vel: and an injector in dagger mode
 
 
 @dataclass(frozen=True)
@@ -155,10 +159,24 @@ def label_listeners(specs: list[NodeSpec]) -> int:
     return sum(spec.executable in LABEL_READERS for spec in specs)
 
 
+def policy_listeners(specs: list[NodeSpec]) -> int:
+    """The nodes of `specs` that subscribe to the policy's output: in evaluation
+    (hsr/cmd_vel) the command listeners; in DAgger (dart/robot/cmd_vel) the recorder and an
+    injector in dagger mode. What the policy waits for before its first command."""
+    policy = next((s for s in specs if s.executable == "policy"), None)
+    if policy is None:
+        return 0
+    if policy.params.get("output", names.ROBOT_CMD) == names.EXECUTED_CMD:
+        return command_listeners(specs)
+    dagger = sum(s.executable == "injector" and s.params.get("mode") == "dagger" for s in specs)
+    return dagger + sum(spec.executable in ROBOT_READERS for spec in specs)
+
+
 def _matched(specs: list[NodeSpec]) -> list[NodeSpec]:
-    """`specs` with the sim's and the injector's wait_for_subscribers set from the graph's
-    own counts, where the caller did not set them."""
-    waits = {"sim": image_listeners(specs), "injector": command_listeners(specs)}
+    """`specs` with the sim's, the injector's and the policy's wait_for_subscribers set from
+    the graph's own counts, where the caller did not set them."""
+    waits = {"sim": image_listeners(specs), "injector": command_listeners(specs),
+             "policy": policy_listeners(specs)}  # fmt: skip
     return [
         replace(spec, params={"wait_for_subscribers": waits[spec.executable], **spec.params})
         if spec.executable in waits else spec

@@ -16,6 +16,12 @@ publishes both with the observation's stamp, the image first). An image waits at
 `pose_wait` seconds (wall clock) for it, then goes unanswered with a throttled warning; a
 joint state without the base joints is ignored, with a warning. `PosePairer` is the ROS-free
 matching.
+
+Start-up (as the injector): with wait_for_subscribers:=N the first commands are held (the
+newest per stamp) until `output` has matched N subscriptions on the policy's own side (in
+evaluation the sim and the recorder; in DAgger the injector and the recorder), so the first
+commands are not lost to a writer that has not matched its readers yet; after MATCH_TIMEOUT a
+warning names the count and they go out anyway. It holds once, at start-up.
 """
 
 import time
@@ -31,7 +37,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
 
 from dart_interface import names, qos
-from dart_interface.messages import command_msg
+from dart_interface.messages import command_msg, stamp_key
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_trainer.checkpoint import CheckpointError, load_checkpoint
@@ -42,6 +48,9 @@ IMAGE_QOS = 10  # keep-last 10, reliable: as the sim's camera
 JOINT_QOS = 10  # as the sim publishes them
 BASE_JOINTS = ("base_x", "base_y", "base_theta")
 KEEP = 32  # images waiting for their pose, and poses waiting for their image, at most
+MATCH_TIMEOUT = 10.0  # s of wall time the first commands wait for wait_for_subscribers
+HOLD_PERIOD = 0.02  # s between checks of the match count while holding
+HELD_LIMIT = 200  # commands held at most at start-up (the oldest go first)
 PARAMS = (
     ParamSpec("checkpoint", "", "checkpoint directory; setting it at run time loads the new one"),
     ParamSpec("output", names.ROBOT_CMD, "where commands go", choices=OUTPUTS, read_only=True),
@@ -49,6 +58,9 @@ PARAMS = (
               f"{names.TRAINER_CHECKPOINT} (DAgger)", read_only=True),
     ParamSpec("pose_wait", 0.5, f"seconds an image waits for the {names.JOINT_STATES} of its "
               "stamp (pose-input policies)", low=0.001, high=60.0, read_only=True),
+    ParamSpec("wait_for_subscribers", 0, "hold the first commands (at most 10 s) until `output` "
+              "has matched this many subscriptions on the policy's side (the sim and the "
+              "recorder, or the injector and the recorder)", low=0, high=1000, read_only=True),
 )  # fmt: skip
 
 
@@ -107,6 +119,14 @@ class Policy(Node):
         self.pairer = PosePairer(p["pose_wait"])
         self.joints_sub = None
         self.pub = self.create_publisher(TwistStamped, p["output"], qos.COMMAND_QOS)
+        self._wanted = p["wait_for_subscribers"]
+        self._held = {}  # stamp -> command, until wait_for_subscribers are matched
+        self._held_since = None  # wall time of the first held command
+        self._hold_timer = None
+        if self._wanted > 0:
+            self._hold_timer = self.create_timer(
+                HOLD_PERIOD, self._release, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self.create_subscription(Image, names.IMAGE, self.image_callback, IMAGE_QOS)
         self._subscribe_poses()
         # On the steady clock: in lockstep, sim time stands still while an image waits.
@@ -161,7 +181,16 @@ class Policy(Node):
                 throttle_duration_sec=1.0,
             )
             return
-        image = np.frombuffer(msg.data, np.uint8).reshape(1, msg.height, msg.width, 3)
+        data, step = np.frombuffer(msg.data, np.uint8), msg.step
+        if step < 3 * msg.width or data.size < step * msg.height:
+            self.get_logger().error(
+                f"image {msg.width}x{msg.height}: step {step} and {data.size} bytes do not hold "
+                f"it (step >= {3 * msg.width}, step x height bytes); not answered",
+                throttle_duration_sec=1.0,
+            )
+            return
+        rows = data[: step * msg.height].reshape(msg.height, step)[:, : 3 * msg.width]
+        image = rows.reshape(1, msg.height, msg.width, 3)  # a padded step is sliced off
         if not self.checkpoint.config.pose_input:
             self._answer(msg.header.stamp, image, None)
             return
@@ -202,8 +231,41 @@ class Policy(Node):
             return  # a pose-input policy loaded while this image waited for nothing
         poses = None if pose is None else pose[None]
         action = predict(self.checkpoint.model, image, poses=poses)[0]
-        self.pub.publish(command_msg(stamp, action))
+        msg = command_msg(stamp, action)
         self.answered += 1
+        if self._hold_timer is None:
+            self.pub.publish(msg)
+            return
+        self._held[stamp_key(msg.header)] = msg  # a resent image: the newest answer
+        self._held_since = self._held_since or time.monotonic()
+        while len(self._held) > HELD_LIMIT:
+            self._held.pop(next(iter(self._held)))
+        self._release()
+
+    def _release(self) -> None:
+        """End the start-up hold once wait_for_subscribers are matched (or MATCH_TIMEOUT has
+        passed since the first held command); publish what it held, in order."""
+        if self._hold_timer is None:
+            return
+        matched = self.pub.get_subscription_count()
+        waited = time.monotonic() - self._held_since if self._held_since else 0.0
+        if matched < self._wanted and waited <= MATCH_TIMEOUT:
+            return
+        topic = self.pub.topic_name
+        if matched < self._wanted:
+            self.get_logger().warning(
+                f"only {matched} of wait_for_subscribers={self._wanted} subscriptions on "
+                f"{topic} matched after {MATCH_TIMEOUT:g} s; publishing anyway "
+                f"({len(self._held)} held commands go out now)"
+            )
+        else:
+            self.get_logger().info(f"{topic}: wait_for_subscribers={self._wanted} matched; "
+                                   f"{len(self._held)} held commands go out")  # fmt: skip
+        self.destroy_timer(self._hold_timer)
+        self._hold_timer = None
+        held, self._held = list(self._held.values()), {}
+        for msg in held:
+            self.pub.publish(msg)
 
 
 def main(args=None):

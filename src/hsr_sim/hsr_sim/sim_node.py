@@ -22,6 +22,14 @@ it waits for): the observation, republished every RESEND_PERIOD for a late or re
 node, carries the flag. A command clears it. A real-time sim that no command has reached
 yet is idle and says nothing.
 
+In lockstep the observation writers (image, camera info, joint states, objects) are reliable
+keep-all (qos.LOCKSTEP_QOS): the sim runs ahead of a starved recorder, and a keep-last writer
+drops the oldest sample when a new one comes, acknowledged or not, so an image Fast DDS lost
+in shared-memory transport was gone before the reader's NACK came (issue 12). Keep-all keeps
+each sample until every matched reader has acknowledged it. Waiting for the acknowledgement
+of each image instead (publisher.wait_for_all_acked) costs up to a heartbeat period (3 s)
+per step: a reader acknowledges on the writer's heartbeat. Real time stays keep-last 10.
+
 Sim time runs on across episodes, so stamps are unique and /clock never goes back.
 With wait_for_subscribers:=N an episode's first observation waits until the camera publisher
 has matched N subscriptions on its own side: DDS matches a reader and a writer each on its
@@ -122,10 +130,12 @@ class Sim(Node):
         self._camera_info = self._make_camera_info()
 
         self.clock_pub = self.create_publisher(ClockMsg, names.CLOCK, 10)
-        self.image_pub = self.create_publisher(Image, names.IMAGE, qos.SENSOR_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, qos.SENSOR_QOS)
-        self.joints_pub = self.create_publisher(JointState, names.JOINT_STATES, 10)
-        self.objects_pub = self.create_publisher(PoseArray, names.OBJECTS, 10)
+        # Lockstep: keep-all writers, so no observation is lost to a starved reader (qos.py).
+        sensor, state = (qos.LOCKSTEP_QOS,) * 2 if self.lockstep else (qos.SENSOR_QOS, 10)
+        self.image_pub = self.create_publisher(Image, names.IMAGE, sensor)
+        self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, sensor)
+        self.joints_pub = self.create_publisher(JointState, names.JOINT_STATES, state)
+        self.objects_pub = self.create_publisher(PoseArray, names.OBJECTS, state)
         self.episode_pub = self.create_publisher(DiagnosticStatus, names.EPISODE, qos.LATCHED_QOS)
         command_sub = self.create_subscription(
             TwistStamped, names.EXECUTED_CMD, self.command_callback, qos.COMMAND_QOS
