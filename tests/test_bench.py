@@ -53,14 +53,17 @@ FAKES = {
 
 @pytest.fixture
 def fakes(tmp_path):
-    """name -> run_all.Bench of the fake script (timeout 3 s), all in tmp_path/bench."""
+    """name -> run_all.Bench of the fake script (timeout 3 s for `hang`, else 60 s), all in
+    tmp_path/bench."""
     folder = tmp_path / "bench"
     folder.mkdir()
     shutil.copy(BENCH / "bench_result.py", folder)
     benches = {}
     for name, body in FAKES.items():
         (folder / f"{name}.py").write_text(HEAD + body)
-        benches[name] = run_all.Bench(name, timeout=3.0, script=folder / f"{name}.py",
+        # Only the hanging one needs a short timeout; the others get room on a loaded machine.
+        benches[name] = run_all.Bench(name, timeout=3.0 if name == "hang" else 60.0,
+                                      script=folder / f"{name}.py",
                                       quick=name == "good")  # fmt: skip
     return benches
 

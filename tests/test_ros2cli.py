@@ -214,8 +214,8 @@ def test_param_set_changes_a_settable_parameter_and_says_why_not(sim):
     refused = {
         ("seed", "-1"): "Parameter seed out of range. Min: 0, Max: 2147483647, value: -1",
         ("image_width", "64"): "Trying to set a read-only parameter: image_width.",
-        ("seed", "abc"): "Wrong parameter type, expected 'Type.INTEGER' got 'Type.STRING' "
-        "(parameter 'seed', now integer)",
+        ("seed", "abc"): "seed: Wrong parameter type, expected 'Type.INTEGER' got "
+        "'Type.STRING'; got 'abc'",
     }
     for (name, value), reason in refused.items():
         out = ros2("param", "set", "/sim", name, value, domain=sim)

@@ -16,7 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_screen_runs_bc_and_dart_and_writes_json(tmp_path):
     out = tmp_path / "screen.json"
     run = subprocess.run(
-        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--n0", "3", "--n1", "2",
+        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--profile", "debug",
+         "--n0", "3", "--n1", "2",
          "--evaluations", "2", "--epochs", "1", "--horizon", "20", "--image-size", "64",
          "--methods", "bc", "dart3", "--seeds", "0", "--out", str(out)],
         capture_output=True, text=True, timeout=300,
@@ -37,7 +38,8 @@ def test_screen_runs_dagger_with_the_policy_in_the_loop(tmp_path):
     half the time (beta 0.5); DAgger-B keeps the round-1 policy: one fit, the final one."""
     out = tmp_path / "screen.json"
     run = subprocess.run(
-        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--n0", "3", "--n1", "3",
+        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--profile", "debug",
+         "--n0", "3", "--n1", "3",
          "--evaluations", "1", "--epochs", "1", "--horizon", "15", "--image-size", "64",
          "--methods", "dagger", "dagger_b", "--seeds", "0", "--out", str(out)],
         capture_output=True, text=True, timeout=300,

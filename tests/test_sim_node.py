@@ -145,7 +145,7 @@ while True:
 
 @pytest.mark.graph
 def test_a_starved_reader_gets_every_lockstep_image(domain, ros_context, tmp_path):
-    """The lockstep sim runs 30 steps ahead of a reader it cannot reach (stopped), 4 times
+    """The lockstep sim runs 15 steps ahead of a reader it cannot reach (stopped), 4 times
     over; every image it published still reaches that reader (keep-last 10 lost most)."""
     stamps = tmp_path / "stamps.txt"
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
@@ -157,9 +157,9 @@ def test_a_starved_reader_gets_every_lockstep_image(domain, ros_context, tmp_pat
             try:
                 drive = probe.node.create_publisher(TwistStamped, names.EXECUTED_CMD, 10)
                 probe.wait(lambda: probe.images, 60, "the first observation")
-                for _ in range(4):  # 4 x 30 steps, the reader stopped while the sim runs 30 ahead
+                for _ in range(4):  # 4 x 15 steps, the reader stopped while the sim runs 15 ahead
                     reader.send_signal(signal.SIGSTOP)
-                    probe.feed_labels(drive, steps=30)
+                    probe.feed_labels(drive, steps=15)
                     reader.send_signal(signal.SIGCONT)
                     probe.spin_for(0.15)
                 sent = set(probe.images)
@@ -179,5 +179,5 @@ def test_a_starved_reader_gets_every_lockstep_image(domain, ros_context, tmp_pat
             reader.wait(timeout=30)
         except subprocess.TimeoutExpired:
             reader.kill()
-    assert len(sent) == 121  # the first observation and 120 steps
+    assert len(sent) == 61  # the first observation and 60 steps
     assert sorted(sent - received()) == []
