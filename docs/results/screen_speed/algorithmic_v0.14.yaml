@@ -1,0 +1,3 @@
+supervisor: algorithmic
+supervisor_params: {top_speed: 0.14}
+horizon: 150
