@@ -13,16 +13,22 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_screen_runs_bc_and_dart_and_writes_json(tmp_path):
-    out = tmp_path / "screen.json"
+def screen(out: Path, *flags: str) -> subprocess.CompletedProcess:
+    """A tiny debug-profile screen of seed 0 (64 px images, one epoch) writing `out`."""
     run = subprocess.run(
         [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--profile", "debug",
-         "--n0", "3", "--n1", "2",
-         "--evaluations", "2", "--epochs", "1", "--horizon", "20", "--image-size", "64",
-         "--methods", "bc", "dart3", "--seeds", "0", "--out", str(out)],
+         "--n0", "3", "--epochs", "1", "--image-size", "64", "--seeds", "0", "--out", str(out),
+         *flags],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr[-3000:]
+    return run
+
+
+def test_screen_runs_bc_and_dart_and_writes_json(tmp_path):
+    out = tmp_path / "screen.json"
+    run = screen(out, "--n1", "2", "--evaluations", "2", "--horizon", "20",
+                 "--methods", "bc", "dart3")  # fmt: skip
     written = json.loads(out.read_text())
     (result,) = written["runs"]
     assert set(result["methods"]) == {"bc", "dart3"}
@@ -37,14 +43,8 @@ def test_screen_runs_dagger_with_the_policy_in_the_loop(tmp_path):
     """DAgger refits after every demonstration but the last and executes the policy about
     half the time (beta 0.5); DAgger-B keeps the round-1 policy: one fit, the final one."""
     out = tmp_path / "screen.json"
-    run = subprocess.run(
-        [sys.executable, str(ROOT / "launch_scripts" / "screen.py"), "--profile", "debug",
-         "--n0", "3", "--n1", "3",
-         "--evaluations", "1", "--epochs", "1", "--horizon", "15", "--image-size", "64",
-         "--methods", "dagger", "dagger_b", "--seeds", "0", "--out", str(out)],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert run.returncode == 0, run.stderr[-3000:]
+    run = screen(out, "--n1", "3", "--evaluations", "1", "--horizon", "15",
+                 "--methods", "dagger", "dagger_b")  # fmt: skip
     (result,) = json.loads(out.read_text())["runs"]
     dagger, dagger_b = result["methods"]["dagger"], result["methods"]["dagger_b"]
     assert dagger["fits"] == 3 and dagger_b["fits"] == 1
