@@ -16,7 +16,7 @@ header.frame_id is neither the base frame nor empty, is not executed (an error, 
 Start-up (DDS matches a writer and a reader each on its own side): with
 wait_for_subscribers:=N the executed commands are held (the newest per stamp, noise already
 drawn) until hsr/cmd_vel has matched N subscriptions on the injector's own side, e.g. the sim
-and the recorder, so the recorder's first pairs are not lost; after hold.MATCH_TIMEOUT a warning
+and the recorder, so the recorder's first pairs are not lost; after MATCH_TIMEOUT a warning
 names the count and they go out anyway. It holds once, at start-up. The writer-side count is
 logged whenever it changes ("hsr/cmd_vel: 2 matched subscriptions (was 1)"): a recorder that
 joined late shows in the log next to the commands it missed.
@@ -45,7 +45,6 @@ from dart_interface.actions import (
     MAX_LINEAR,
     limits,
 )
-from dart_interface.hold import StartupHold
 from dart_interface.messages import action_to_twist, sigma_from_msg, stamp_key, twist_to_action
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
@@ -54,6 +53,8 @@ from dart_interface.status import InjectorStatus
 from dart_teleop.noise import NOISE_MODES, NoiseConfig, make_noise_model
 
 PENDING_LIMIT = 200  # labels (dagger) or robot commands kept while waiting for their partner
+MATCH_TIMEOUT = 10.0  # s of wall time the first commands wait for wait_for_subscribers
+HOLD_PERIOD = 0.02  # s between checks of the match count while holding
 SIGMA_STD_MAX_FACTOR = 10.0  # the largest std of Sigma on an axis, in actuator limits
 
 
@@ -116,9 +117,14 @@ class Injector(Node):
 
         self._pub = self.create_publisher(TwistStamped, names.EXECUTED_CMD, qos.COMMAND_QOS)
         self.listeners = 0  # hsr/cmd_vel's matched subscriptions when last looked at
-        self._hold = StartupHold(self, self._pub, self.get_parameter("wait_for_subscribers").value,
-                                 topic=names.EXECUTED_CMD, verb="executing",
-                                 count=self._count_listeners)  # fmt: skip
+        self._wanted = self.get_parameter("wait_for_subscribers").value
+        self._held = {}  # stamp -> executed msg, until wait_for_subscribers are matched
+        self._held_since = None  # wall time of the first held command
+        self._hold_timer = None
+        if self._wanted > 0:
+            self._hold_timer = self.create_timer(
+                HOLD_PERIOD, self._release, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self.create_subscription(
             TwistStamped, names.SUPERVISOR_CMD, self.label_callback, qos.COMMAND_QOS
         )
@@ -279,9 +285,14 @@ class Injector(Node):
         """Publish `action` stamped like its label: the label message itself, rewritten
         (held instead while the start-up waits for its subscriptions)."""
         action_to_twist(action, label_msg.twist)
-        if not self._hold.holding:
-            self._count_listeners()
-        self._hold.publish(label_msg)
+        if self._hold_timer is not None:
+            self._held[stamp_key(label_msg.header)] = label_msg  # a resent label: the newest
+            self._held_since = self._held_since or time.monotonic()
+            _trim(self._held)
+            self._release()
+            return
+        self._count_listeners()
+        self._pub.publish(label_msg)
 
     def _count_listeners(self) -> int:
         """The writer-side match count of hsr/cmd_vel, logged when it changes."""
@@ -291,6 +302,30 @@ class Injector(Node):
                                    f"(was {self.listeners})")  # fmt: skip
             self.listeners = count
         return count
+
+    def _release(self) -> None:
+        """End the start-up hold once wait_for_subscribers are matched (or MATCH_TIMEOUT has
+        passed since the first held command); publish what it held, in order."""
+        if self._hold_timer is None:
+            return
+        matched = self._count_listeners()
+        waited = time.monotonic() - self._held_since if self._held_since else 0.0
+        if matched < self._wanted and waited <= MATCH_TIMEOUT:
+            return
+        if matched < self._wanted:
+            self.get_logger().warning(
+                f"only {matched} of wait_for_subscribers={self._wanted} subscriptions on "
+                f"{names.EXECUTED_CMD} matched after {MATCH_TIMEOUT:g} s; executing anyway "
+                f"({len(self._held)} held commands go out now)"
+            )
+        else:
+            self.get_logger().info(f"{names.EXECUTED_CMD}: wait_for_subscribers={self._wanted} "
+                                   f"matched; {len(self._held)} held commands go out")  # fmt: skip
+        self.destroy_timer(self._hold_timer)
+        self._hold_timer = None
+        held, self._held = list(self._held.values()), {}
+        for msg in held:
+            self._pub.publish(msg)
 
 
 def _check_sigma_scale(sigma: np.ndarray, axis_limits: np.ndarray) -> None:

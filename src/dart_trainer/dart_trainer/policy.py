@@ -20,7 +20,7 @@ matching.
 Start-up (as the injector): with wait_for_subscribers:=N the first commands are held (the
 newest per stamp) until `output` has matched N subscriptions on the policy's own side (in
 evaluation the sim and the recorder; in DAgger the injector and the recorder), so the first
-commands are not lost to a writer that has not matched its readers yet; after hold.MATCH_TIMEOUT a
+commands are not lost to a writer that has not matched its readers yet; after MATCH_TIMEOUT a
 warning names the count and they go out anyway. It holds once, at start-up.
 """
 
@@ -37,8 +37,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
 
 from dart_interface import names, qos
-from dart_interface.hold import StartupHold
-from dart_interface.messages import command_msg
+from dart_interface.messages import command_msg, stamp_key
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_trainer.checkpoint import CheckpointError, load_checkpoint
@@ -49,6 +48,9 @@ IMAGE_QOS = 10  # keep-last 10, reliable: as the sim's camera
 JOINT_QOS = 10  # as the sim publishes them
 BASE_JOINTS = ("base_x", "base_y", "base_theta")
 KEEP = 32  # images waiting for their pose, and poses waiting for their image, at most
+MATCH_TIMEOUT = 10.0  # s of wall time the first commands wait for wait_for_subscribers
+HOLD_PERIOD = 0.02  # s between checks of the match count while holding
+HELD_LIMIT = 200  # commands held at most at start-up (the oldest go first)
 PARAMS = (
     ParamSpec("checkpoint", "", "checkpoint directory; setting it at run time loads the new one"),
     ParamSpec("output", names.ROBOT_CMD, "where commands go", choices=OUTPUTS, read_only=True),
@@ -117,8 +119,14 @@ class Policy(Node):
         self.pairer = PosePairer(p["pose_wait"])
         self.joints_sub = None
         self.pub = self.create_publisher(TwistStamped, p["output"], qos.COMMAND_QOS)
-        self._hold = StartupHold(self, self.pub, p["wait_for_subscribers"],
-                                 topic=self.pub.topic_name)  # fmt: skip
+        self._wanted = p["wait_for_subscribers"]
+        self._held = {}  # stamp -> command, until wait_for_subscribers are matched
+        self._held_since = None  # wall time of the first held command
+        self._hold_timer = None
+        if self._wanted > 0:
+            self._hold_timer = self.create_timer(
+                HOLD_PERIOD, self._release, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
         self.create_subscription(Image, names.IMAGE, self.image_callback, IMAGE_QOS)
         self._subscribe_poses()
         # On the steady clock: in lockstep, sim time stands still while an image waits.
@@ -225,7 +233,39 @@ class Policy(Node):
         action = predict(self.checkpoint.model, image, poses=poses)[0]
         msg = command_msg(stamp, action)
         self.answered += 1
-        self._hold.publish(msg)
+        if self._hold_timer is None:
+            self.pub.publish(msg)
+            return
+        self._held[stamp_key(msg.header)] = msg  # a resent image: the newest answer
+        self._held_since = self._held_since or time.monotonic()
+        while len(self._held) > HELD_LIMIT:
+            self._held.pop(next(iter(self._held)))
+        self._release()
+
+    def _release(self) -> None:
+        """End the start-up hold once wait_for_subscribers are matched (or MATCH_TIMEOUT has
+        passed since the first held command); publish what it held, in order."""
+        if self._hold_timer is None:
+            return
+        matched = self.pub.get_subscription_count()
+        waited = time.monotonic() - self._held_since if self._held_since else 0.0
+        if matched < self._wanted and waited <= MATCH_TIMEOUT:
+            return
+        topic = self.pub.topic_name
+        if matched < self._wanted:
+            self.get_logger().warning(
+                f"only {matched} of wait_for_subscribers={self._wanted} subscriptions on "
+                f"{topic} matched after {MATCH_TIMEOUT:g} s; publishing anyway "
+                f"({len(self._held)} held commands go out now)"
+            )
+        else:
+            self.get_logger().info(f"{topic}: wait_for_subscribers={self._wanted} matched; "
+                                   f"{len(self._held)} held commands go out")  # fmt: skip
+        self.destroy_timer(self._hold_timer)
+        self._hold_timer = None
+        held, self._held = list(self._held.values()), {}
+        for msg in held:
+            self.pub.publish(msg)
 
 
 def main(args=None):
