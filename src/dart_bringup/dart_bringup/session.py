@@ -273,8 +273,9 @@ class Monitor:
         self.rounds = []  # (round, Sigma) published by the trainer
         self.trainer_state = None
         self.teleop = None
-        driver.subscribe(Float64MultiArray, names.SIGMA, self._sigma, qos.LATCHED_QOS)
-        driver.subscribe(DiagnosticStatus, names.TELEOP_STATUS, self._teleop, qos.LATCHED_QOS)
+        driver.subscribe(Float64MultiArray, names.SIGMA, self._sigma, qos.LATCHED_EVENTS_QOS)
+        driver.subscribe(DiagnosticStatus, names.TELEOP_STATUS, self._teleop,
+                         qos.LATCHED_EVENTS_QOS)  # fmt: skip
 
     def _sigma(self, msg) -> None:
         try:

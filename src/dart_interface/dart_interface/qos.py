@@ -2,7 +2,7 @@
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["COMMAND_QOS", "LATCHED_QOS", "LOCKSTEP_QOS", "SENSOR_QOS"]
+__all__ = ["COMMAND_QOS", "LATCHED_EVENTS_QOS", "LATCHED_QOS", "LOCKSTEP_QOS", "SENSOR_QOS"]
 
 # Commands and labels: reliable; the depth only absorbs bursts (lockstep never queues more
 # than one).
@@ -23,4 +23,11 @@ LOCKSTEP_QOS = QoSProfile(
 # episode status, the recorder status, the trainer's checkpoint).
 LATCHED_QOS = QoSProfile(
     depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+# A reader of a latched topic that must see every message, not only the last (the session's
+# monitor prints each key result): transient-local like the writer, so a late start still gets
+# the last one, but keep-last 20, so two results published moments apart (a discard's answer,
+# then a pause) both wait for the reader's next spin instead of the second replacing the first.
+LATCHED_EVENTS_QOS = QoSProfile(
+    depth=20, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
