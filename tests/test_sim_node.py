@@ -6,6 +6,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from geometry_msgs.msg import TwistStamped
@@ -143,10 +144,35 @@ while True:
 """
 
 
+def answer_clock(probe, publisher, answered: set, steps: int, timeout: float = 60.0) -> None:
+    """Answer `steps` new observations, each by the sim time /clock gives (the stamp of the
+    observation the sim waits on), and answer again every 1.5 s until the next one comes.
+
+    Not by the images, as the teleop does: while the reader is stopped its shared-memory
+    buffers stay pinned, Fast DDS loses images to every reader of the sim, the probe too, and
+    a reliable reader delivers none past a lost one until the writer's repair comes (seconds
+    or, while the buffers stay pinned, until the reader runs). The small clock samples pass."""
+    start, last, deadline = len(answered), 0.0, time.monotonic() + timeout
+    while len(answered) < start + steps:
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the sim stepped {len(answered) - start} of {steps} times")
+        probe.spin_for(0.01)
+        if not probe.clock:
+            continue
+        stamp = divmod(probe.clock[-1], 10**9)
+        if stamp not in answered or time.monotonic() - last > 1.5:
+            answered.add(stamp)
+            last = time.monotonic()
+            msg = TwistStamped()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+            msg.twist.linear.x = 0.05
+            publisher.publish(msg)
+
+
 @pytest.mark.graph
 def test_a_starved_reader_gets_every_lockstep_image(domain, ros_context, tmp_path):
     """The lockstep sim runs 15 steps ahead of a reader it cannot reach (stopped), 4 times
-    over; every image it published still reaches that reader (keep-last 10 lost most)."""
+    over; every image it published still reaches that reader (a keep-last 10 writer lost 4)."""
     stamps = tmp_path / "stamps.txt"
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
     reader = subprocess.Popen([sys.executable, "-c", READER, str(stamps)], env=env)
@@ -157,11 +183,13 @@ def test_a_starved_reader_gets_every_lockstep_image(domain, ros_context, tmp_pat
             try:
                 drive = probe.node.create_publisher(TwistStamped, names.EXECUTED_CMD, 10)
                 probe.wait(lambda: probe.images, 60, "the first observation")
+                answered = set()
                 for _ in range(4):  # 4 x 15 steps, the reader stopped while the sim runs 15 ahead
                     reader.send_signal(signal.SIGSTOP)
-                    probe.feed_labels(drive, steps=15)
+                    answer_clock(probe, drive, answered, steps=15)
                     reader.send_signal(signal.SIGCONT)
                     probe.spin_for(0.15)
+                probe.spin_until(lambda: len(probe.images) >= 61, 30)
                 sent = set(probe.images)
 
                 def received():
