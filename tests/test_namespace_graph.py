@@ -1,6 +1,8 @@
-"""A whole graph moved with `-r __ns:=/robot2`: it records, and `train` learns from what it
-recorded (before, training a namespaced session failed with KeyError: '/robot2/hsr/episode')."""
+"""Two robots on one domain, each graph moved with `-r __ns:=/robot1` and `/robot2`, collect
+in parallel, each with its own recorder, and one `train` run learns from both sessions
+(before, training a namespaced session failed with KeyError: '/robot2/hsr/episode')."""
 
+import re
 import subprocess
 
 import pytest
@@ -15,27 +17,20 @@ from dart_trainer.checkpoint import load_checkpoint
 from dart_trainer.dataset import load_session
 
 pytestmark = pytest.mark.graph
-NAMESPACE = "/robot2"
+ROBOTS = ("/robot1", "/robot2")
 EPISODES = 3
+CONTRACT = ("hsr/head_camera/image_raw", "hsr/episode", "dart/supervisor/cmd_vel", "hsr/cmd_vel")
 
 
-@pytest.fixture
-def robot2_context(domain):
-    """An rclpy context whose nodes (the probe) live in /robot2, like the graph's."""
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain, args=["--ros-args", "-r", f"__ns:={NAMESPACE}"])
-    yield context
-    context.try_shutdown()
-
-
-def test_a_namespaced_session_records_and_trains(tmp_path, domain, robot2_context):
-    logs, data = tmp_path / "logs", tmp_path / "data"
-    logs.mkdir()
-    moved = {"__ns": NAMESPACE}
-    nodes = [
-        NodeProcess("dart_teleop", "recorder", {"data_dir": str(data), "session": "r2"},
+def robot_nodes(namespace: str, data, logs, domain: int, seed: int) -> list[NodeProcess]:
+    moved = {"__ns": namespace}
+    logs = logs / namespace.strip("/")
+    logs.mkdir(parents=True)
+    return [
+        NodeProcess("dart_teleop", "recorder", {"data_dir": str(data),
+                                                "session": namespace.strip("/")},
                     domain=domain, log_dir=logs, remaps=moved),
-        NodeProcess("hsr_sim", "sim", {"autostart": False, "horizon": 25, "seed": 3,
+        NodeProcess("hsr_sim", "sim", {"autostart": False, "horizon": 25, "seed": seed,
                                        "image_width": 64, "image_height": 48},
                     domain=domain, log_dir=logs, remaps=moved),
         NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=logs,
@@ -43,44 +38,77 @@ def test_a_namespaced_session_records_and_trains(tmp_path, domain, robot2_contex
         NodeProcess("dart_teleop", "teleop", {"source": "algorithmic"}, domain=domain,
                     log_dir=logs, remaps=moved),
     ]  # fmt: skip
-    probe = SimProbe(robot2_context)
-    try:
-        assert probe.node.get_namespace() == NAMESPACE
-        contract = ("hsr/head_camera/image_raw", "hsr/episode", "dart/supervisor/cmd_vel",
-                    "hsr/cmd_vel")  # fmt: skip
-        topics = [f"{NAMESPACE}/{t}" for t in contract]
-        probe.wait_recorder(topics=tuple(topics), timeout=60)
-        assert probe.spin_until(lambda: probe.hears("hsr/episode"), 30)
-        for k in range(EPISODES):
-            probe.reset()
-            probe.wait_episode_done(k, timeout=120)
-        session = data / "r2"
-        closed = probe.spin_until(
-            lambda: [e.status for e in read_manifest(session).episodes] == ["complete"] * EPISODES,
-            60,
-        )
-        assert closed, read_manifest(session).episodes
-    finally:
-        probe.destroy()
-        codes = [node.stop() for node in reversed(nodes)]
-    assert codes == [0, 0, 0, 0], [n.log()[-2000:] for n in nodes]
 
-    # What was recorded is under /robot2, read back by rosbags' own reader.
-    with AnyReader([session / "episode_0000"], default_typestore=TYPESTORE) as reader:
-        recorded = {c.topic for c in reader.connections}
-    assert set(topics) <= recorded and not [t for t in recorded if t.startswith("/hsr/")]
-    dataset = load_session(session)
-    assert len(dataset) > 0 and dataset.report.total["images_without_label"] == 0
-    assert all(e.unmatched == 0 for e in dataset.report.episodes), dataset.report.summary()
+
+@pytest.fixture
+def robot_contexts(domain):
+    """One rclpy context per robot, whose nodes (the probes) live in its namespace."""
+    contexts = []
+    for namespace in ROBOTS:
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain, args=["--ros-args", "-r",
+                                                            f"__ns:={namespace}"])  # fmt: skip
+        contexts.append(context)
+    yield contexts
+    for context in contexts:
+        context.try_shutdown()
+
+
+def test_two_namespaced_robots_collect_in_parallel_and_train_together(
+    tmp_path, domain, robot_contexts
+):
+    logs, data = tmp_path / "logs", tmp_path / "data"
+    graphs = {ns: robot_nodes(ns, data, logs, domain, seed=3 + 10 * i)
+              for i, ns in enumerate(ROBOTS)}  # fmt: skip
+    probes = {ns: SimProbe(context) for ns, context in zip(ROBOTS, robot_contexts, strict=True)}
+    try:
+        for namespace, probe in probes.items():
+            assert probe.node.get_namespace() == namespace
+            probe.wait_recorder(topics=tuple(f"{namespace}/{t}" for t in CONTRACT), timeout=60)
+            assert probe.spin_until(lambda p=probe: p.hears("hsr/episode"), 30)
+        for k in range(EPISODES):  # both robots run each episode at once
+            for probe in probes.values():
+                probe.reset()
+            for probe in probes.values():
+                probe.wait_episode_done(k, timeout=120)
+        for namespace, probe in probes.items():
+            session = data / namespace.strip("/")
+            closed = probe.spin_until(
+                lambda s=session: (
+                    [e.status for e in read_manifest(s).episodes] == ["complete"] * EPISODES
+                ),
+                60,
+            )
+            assert closed, read_manifest(session).episodes
+    finally:
+        for probe in probes.values():
+            probe.destroy()
+        codes = {ns: [node.stop() for node in reversed(nodes)] for ns, nodes in graphs.items()}
+    assert codes == {ns: [0, 0, 0, 0] for ns in ROBOTS}, {
+        ns: [n.log()[-2000:] for n in nodes] for ns, nodes in graphs.items()
+    }
+
+    sessions = [data / ns.strip("/") for ns in ROBOTS]
+    for namespace, session in zip(ROBOTS, sessions, strict=True):
+        # Each robot's bags hold its own topics only, read back by rosbags' own reader.
+        with AnyReader([session / "episode_0000"], default_typestore=TYPESTORE) as reader:
+            recorded = {c.topic for c in reader.connections}
+        assert {f"{namespace}/{t}" for t in CONTRACT} <= recorded
+        assert all(t.startswith(f"{namespace}/") for t in recorded), recorded
+        dataset = load_session(session)
+        assert len(dataset) > 0 and dataset.report.total["images_without_label"] == 0
+        assert all(e.unmatched == 0 for e in dataset.report.episodes), dataset.report.summary()
 
     out = tmp_path / "ckpt"
     run = subprocess.run(
-        ["ros2", "run", "dart_trainer", "train", "--sessions", str(session), "--out", str(out),
-         "--epochs", "1", "--heldout-fraction", "0.34", "--val-fraction", "0"],
+        ["ros2", "run", "dart_trainer", "train", "--sessions", *map(str, sessions),
+         "--out", str(out), "--epochs", "1", "--heldout-fraction", "0.34",
+         "--val-fraction", "0"],
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "Sigma_hat = " in run.stdout and "fit on 2 episodes" in run.stdout
+    # 6 episodes of the two robots: round(0.34 * 6) = 2 held out for Sigma_hat, 4 fit.
+    assert "Sigma_hat = " in run.stdout and re.search(r"fit on 4 episodes", run.stdout)
     checkpoint = load_checkpoint(out)
     assert checkpoint.config.image_size == (48, 64)  # (height, width)
-    assert len(checkpoint.meta["episodes"]) == 2
+    assert len(checkpoint.meta["episodes"]) == 4

@@ -218,3 +218,26 @@ def test_the_foxglove_bridge_joins_the_session_on_request(tmp_path):
     assert plan["foxglove"] == "ws://127.0.0.1:9001"
     with pytest.raises(session.SessionError, match=r"--foxglove PORT must be in \[1, 65535\]"):
         session.plan(session.parser().parse_args([*argv, "--foxglove", "0"]))
+
+
+def test_prefix_and_discovery_range_in_the_plan(tmp_path):
+    argv = ["--data-dir", str(tmp_path / "data"), "--session", "s", "--no-console",
+            "--source", "simulated", "--mode", "dart3"]  # fmt: skip
+    plan = session.plan(session.parser().parse_args(argv))
+    assert plan["discovery_env"] == {} and not any(s.prefix for s in plan["specs"])
+    plan = session.plan(
+        session.parser().parse_args(
+            [*argv, "--prefix", "trainer=ip netns exec 'host b'", "--discovery-range", "subnet"]
+        )
+    )
+    specs = {s.executable: s for s in plan["specs"]}
+    assert specs["trainer"].prefix == ("ip", "netns", "exec", "host b")
+    assert not any(s.prefix for name, s in specs.items() if name != "trainer")
+    assert plan["discovery_env"] == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    assert all(s.env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET" for s in specs.values())
+    for bad, reason in (("trainer", "--prefix must be NODE=COMMAND"),
+                        ("trainer=", "--prefix must be NODE=COMMAND"),
+                        ("policy=nice", r"NODE must be one of this session's nodes \['recorder'"),
+                        ("sim=nice 'x", "--prefix sim: COMMAND")):  # fmt: skip
+        with pytest.raises(session.SessionError, match=reason):
+            session.plan(session.parser().parse_args([*argv, "--prefix", bad]))

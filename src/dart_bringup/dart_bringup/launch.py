@@ -247,8 +247,11 @@ class NodeProcess(Process):
 
     def __init__(self, package, executable, params=None, *, domain, log_dir=None, remaps=None,
                  args=(), terminal: bool = False, append: bool = False,
-                 env: dict | None = None):  # fmt: skip
-        command = node_command(package, executable, params, remaps, args)
+                 env: dict | None = None, prefix: tuple = ()):  # fmt: skip
+        """`prefix`: a command the node runs under (ROS launch's prefix), e.g. ("ip", "netns",
+        "exec", "hostb") or ("nice", "-n", "10"); it must exec the node in its own process,
+        so that the node's signals and exit code are the prefix's."""
+        command = [*prefix, *node_command(package, executable, params, remaps, args)]
         super().__init__(command, name=executable, domain=domain, log_dir=log_dir,
                          terminal=terminal, append=append, env=env)  # fmt: skip
 
@@ -268,6 +271,7 @@ class NodeSpec:
     respawn_max_retries: int = -1  # restarts at most (-1: no limit)
     respawn_params: dict = field(default_factory=dict)  # on top of `params` when respawned
     env: dict = field(default_factory=dict)  # more environment (its security enclave)
+    prefix: tuple = ()  # a command it runs under (ROS launch's prefix): ("ip", "netns", ...)
 
     def __post_init__(self):
         if self.respawn_delay < 0:
@@ -325,6 +329,7 @@ class Graph:
         return NodeProcess(
             spec.package, spec.executable, params, domain=self.domain, log_dir=self.log_dir,
             args=spec.args, terminal=spec.terminal, append=respawn, env=spec.env,
+            prefix=spec.prefix,
         )  # fmt: skip
 
     def __enter__(self):

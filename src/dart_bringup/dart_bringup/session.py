@@ -31,6 +31,7 @@ Exit codes: 0 after a clean end, 1 when a node died for good, 2 on bad arguments
 import argparse
 import os
 import secrets
+import shlex
 import signal
 import sys
 import time
@@ -110,6 +111,14 @@ def parser() -> argparse.ArgumentParser:
     add("--storage", default="mcap", choices=["mcap", "sqlite3"], help="rosbag2 storage")
     add("--resume", action="store_true", help="continue the existing --session: what a kill "
         "left open is repaired first, new episodes are numbered on")  # fmt: skip
+    add("--discovery-range", default="localhost", choices=["localhost", "subnet"],
+        help="how far the nodes look for each other (ROS_AUTOMATIC_DISCOVERY_RANGE): "
+        "localhost (default) or subnet, for a graph split over hosts (a node run on another "
+        "host with --prefix); on subnet anyone on the network reaches the robot: "
+        "docs/security.md")  # fmt: skip
+    add("--prefix", action="append", default=[], metavar="NODE=COMMAND",
+        help="run NODE under COMMAND (ROS launch's prefix), e.g. 'trainer=ip netns exec "
+        "hostb' or 'trainer=nice -n 10'; COMMAND must exec the node (repeatable)")  # fmt: skip
     add("--respawn-delay", type=float, default=1.0, help="s before a node that died is "
         "started again (default 1)")  # fmt: skip
     add("--respawn-max", type=int, default=3, help="restarts of each node at most (0: a node "
@@ -220,6 +229,11 @@ def plan(args) -> dict:
     if args.foxglove is not None:  # loopback only: the protocol has no authentication
         specs.append(NodeSpec("dart_bringup", "foxglove", {"port": args.foxglove}))
         foxglove = f"ws://127.0.0.1:{args.foxglove}"
+    specs = _with_prefixes(specs, args.prefix)
+    discovery_env = {}
+    if args.discovery_range == "subnet":  # every node and the session's own driver
+        discovery_env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+        specs = [replace(s, env={**s.env, **discovery_env}) for s in specs]
     secure_env = {}
     if args.secure is not None:  # one enclave per node, and one for the session's own driver
         from dart_bringup import security
@@ -232,10 +246,29 @@ def plan(args) -> dict:
             raise SessionError(
                 text if text.startswith("--secure") else f"--secure: {text}"
             ) from None
-        specs = [replace(s, env=envs[s.executable]) for s in specs]
+        specs = [replace(s, env={**s.env, **envs[s.executable]}) for s in specs]
         secure_env = envs["session"]
     return {"method": method, "spec": spec, "url": url, "offset": offset, "specs": specs,
-            "foxglove": foxglove, "secure_env": secure_env}  # fmt: skip
+            "foxglove": foxglove, "secure_env": secure_env,
+            "discovery_env": discovery_env}  # fmt: skip
+
+
+def _with_prefixes(specs: list, items: list[str]) -> list:
+    """`--prefix NODE=COMMAND` items applied to the graph's node specs."""
+    prefixes = {}
+    nodes = [s.executable for s in specs]
+    for item in items:
+        node, sep, command = item.partition("=")
+        if not sep or not command.strip():
+            raise SessionError(f"--prefix must be NODE=COMMAND; got {item!r}")
+        if node not in nodes:
+            raise SessionError(f"--prefix: NODE must be one of this session's nodes {nodes}; "
+                               f"got {node!r}")  # fmt: skip
+        try:
+            prefixes[node] = tuple(shlex.split(command))
+        except ValueError as err:
+            raise SessionError(f"--prefix {node}: COMMAND {command!r}: {err}") from None
+    return [replace(s, prefix=prefixes.get(s.executable, s.prefix)) for s in specs]
 
 
 def _first_seed(spec: SessionSpec, seed: int | None) -> int:
@@ -381,9 +414,16 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # unwinds into the cleanup below
     code, graph, monitor = 0, None, None
     with free_domain() as domain:
+        os.environ.update(setup["discovery_env"])  # free_domain set LOCALHOST
         say(f"{args.source} supervisor, method {setup['method'].label}, sim "
             f"{'in lockstep' if args.lockstep else f'in real time at {args.rate:g} Hz'}; "
             f"bags go to {spec.dir}/; node logs in {log_dir}/; ROS_DOMAIN_ID={domain}")  # fmt: skip
+        if setup["discovery_env"]:
+            say("discovery range SUBNET: nodes on other hosts of this subnet (same "
+                f"ROS_DOMAIN_ID={domain}) join the graph, and can reach the robot")  # fmt: skip
+        for node_spec in specs:
+            if node_spec.prefix:
+                say(f"{node_spec.executable} runs under: {' '.join(node_spec.prefix)}")
         if setup["url"]:
             say(f"operator console: {setup['url']}")
         if setup["foxglove"]:
