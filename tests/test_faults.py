@@ -7,7 +7,8 @@
   respawn (resume:=true) repairs the open episode and records the next ones; closed episodes
   stay `complete`;
 - lockstep: no command for watchdog_timeout -> hsr/episode warns, the sim does not step;
-- the session command: a SIGKILLed teleop is restarted; a SIGKILLed session leaves no node;
+- the session command: a SIGKILLed teleop is restarted; a SIGKILLed session leaves no node
+  (and a node whose shutdown hangs exits stop_grace after its SIGTERM, code 3);
   a recorder or session started on what a kill left open names the repair, and `--resume`
   repairs it and records on.
 """
@@ -350,3 +351,41 @@ def test_a_resumed_session_repairs_what_a_kill_left_open_and_records_on(tmp_path
         (0, "complete", 4), (1, "incomplete", 5), (2, "complete", 6)]  # fmt: skip
     assert "nothing readable" in records[1].note
     assert 0 < records[2].steps <= 15 and "summary: 2 episodes kept" in run.stdout, run.stdout
+
+
+# A node whose shutdown hangs (as a middleware teardown or a renderer can), or does not.
+STUCK_NODE = """
+import sys, time
+from rclpy.node import Node
+from dart_interface.node_main import run_node
+class Node_(Node):
+    def __init__(self):
+        super().__init__("stuck")
+        print("ready", flush=True)
+    def destroy_node(self):
+        if sys.argv[1] == "hang":
+            time.sleep(600)
+        return super().destroy_node()
+sys.exit(run_node(Node_, "stuck", [], stop_grace=1.0))
+"""
+
+
+@pytest.mark.parametrize("shutdown", ["hang", "clean"])
+def test_a_node_whose_shutdown_hangs_still_exits_after_its_grace(domain, shutdown):
+    """An orphan gets one SIGTERM (PR_SET_PDEATHSIG) and nothing after it: a hanging
+    shutdown must end by itself, with a code and a line that say so; a clean one exits 0."""
+    command = [sys.executable, "-c", STUCK_NODE, shutdown]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert process.stdout.readline().strip() == "ready"
+        process.send_signal(signal.SIGTERM)
+        code = process.wait(30)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    err = process.stderr.read()
+    if shutdown == "hang":
+        assert code == 3, err
+        assert "stuck: still shutting down 1 s after SIGTERM; exiting now with code 3" in err
+    else:
+        assert code == 0 and "still shutting down" not in err, err

@@ -14,11 +14,19 @@ A node that steps on its own (replay) passes `step`: called after every
 spin, it returns the next spin's timeout, or None once the node is done. The exit code after
 a clean stop is the node's `exit_code` attribute when it has one (replay: 2 when the
 subscribers it waited for never came), else 0.
+
+A node asked to stop always stops: `stop_grace` seconds (20) after the first Ctrl-C or
+SIGTERM, a node still in its shutdown (a middleware teardown or a renderer that hangs) says so
+on stderr and exits EXIT_STUCK (3) at once. A node orphaned by a SIGKILLed launcher gets only
+the kernel's one SIGTERM (PR_SET_PDEATHSIG), so nothing else would ever end it; the recorder's
+bag left open by such an exit is what `--repair` salvages.
 """
 
+import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -32,6 +40,8 @@ from dart_interface.params import ParamSpec, help_text
 RCLError = rclpy_implementation.RCLError
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 POLL = 0.1  # s: the longest a stop request waits for the executor to come back
+STOP_GRACE = 20.0  # s from the first stop signal to a forced exit
+EXIT_STUCK = 3
 
 __all__ = ["RCLError", "asks_for_help", "run_node"]
 
@@ -60,6 +70,7 @@ def run_node(
     params: Sequence[ParamSpec] = (),
     doc: str | None = None,
     step: Callable | None = None,
+    stop_grace: float = STOP_GRACE,
 ) -> int:
     """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0)."""
     argv = sys.argv[1:] if args is None else list(args)
@@ -67,7 +78,14 @@ def run_node(
         print(usage(name, params, doc))
         return 0
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in STOP_SIGNALS}
+
+    def on_signal(signum, _frame) -> None:
+        if not stop.is_set():
+            stop.set()
+            threading.Thread(target=_exit_if_stuck, args=(name, signum, stop_grace),
+                             daemon=True).start()  # fmt: skip
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as err:  # rcl could not parse the --ros-args (`-p name:=` without a value)
@@ -106,3 +124,11 @@ def run_node(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return getattr(node, "exit_code", 0)
+
+
+def _exit_if_stuck(name: str, signum: int, grace: float) -> None:
+    """Runs beside the shutdown; a daemon thread, so a clean exit never waits for it."""
+    time.sleep(grace)
+    print(f"{name}: still shutting down {grace:g} s after {signal.Signals(signum).name}; "
+          f"exiting now with code {EXIT_STUCK}", file=sys.stderr, flush=True)  # fmt: skip
+    os._exit(EXIT_STUCK)
