@@ -70,6 +70,7 @@ class EpisodeSpec:
     resend: tuple[int, ...] = ()  # frames whose image is written twice (a lockstep resend)
     nan_labels: tuple[int, ...] = ()  # frames whose label is written with vx = NaN
     terminal_executed: bool = False  # the terminal observation gets a command, no label
+    camera_info: tuple[int, int] | None = None  # (width, height) of a camera_info per image
 
 
 @dataclass
@@ -114,6 +115,17 @@ def image_msg(ns: int, image: np.ndarray, encoding: str = "rgb8"):
     return TYPESTORE.types["sensor_msgs/msg/Image"](
         header=_header(ns, "head_camera"), height=height, width=width, encoding=encoding,
         is_bigendian=0, step=3 * width, data=np.ascontiguousarray(image, np.uint8).ravel(),
+    )  # fmt: skip
+
+
+def camera_info_msg(ns: int, width: int, height: int):
+    types = TYPESTORE.types
+    return types["sensor_msgs/msg/CameraInfo"](
+        header=_header(ns, "head_camera"), height=height, width=width,
+        distortion_model="plumb_bob", d=np.zeros(5), k=np.eye(3).ravel(), r=np.eye(3).ravel(),
+        p=np.eye(3, 4).ravel(), binning_x=0, binning_y=0,
+        roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0,
+                                                      width=0, do_rectify=False),
     )  # fmt: skip
 
 
@@ -194,6 +206,8 @@ def write_episode(
             if i == 0 and not spec.sigma_first_after:
                 out.write(SIGMA, first_sigma_ns, sigma_msg(current))
             out.write(IMAGE, ns, image_msg(ns, images[i], spec.encoding))
+            if spec.camera_info is not None:
+                out.write(CAMERA_INFO, ns + 500, camera_info_msg(ns, *spec.camera_info))
             if i in spec.resend:
                 out.write(IMAGE, ns + 4000, image_msg(ns, images[i], spec.encoding))
             if i == 0 and spec.sigma_first_after:

@@ -597,3 +597,27 @@ def test_the_teleop_refuses_a_joy_axis_outside_minus_one_to_one(joy_teleop):
     drives = joy_says(node, probe, joy([0, 1e9, 0, 0, 0, 0, 0, 0]), "normal: [+100000000.0")
     refused = any("axes[1] must be in [-1, 1]" in text for text in probe.inputs)
     assert refused and not drives, probe.inputs  # before: a 1e8 m/s clean label
+
+
+def test_a_camera_info_that_does_not_match_its_image_is_named_and_the_images_still_train(
+    tmp_path,
+):
+    from bagmaker import EpisodeSpec, make_session
+
+    from dart_trainer.dataset import load_session
+
+    root = tmp_path / "s"  # images 6 wide, 4 high; episode 1's camera_info says 640x480
+    specs = [EpisodeSpec(steps=4, camera_info=(6, 4)), EpisodeSpec(steps=4, camera_info=(640, 480))]
+    make_session(root, [*specs, EpisodeSpec(steps=4)])
+    report = load_session(root).report
+    assert [e.camera_info_mismatch for e in report.episodes] == [0, 5, 0]  # 4 steps, 1 terminal
+    assert report.total["samples"] == 12  # all three train: the images are what they are
+    expected = ("episode_0001: hsr/head_camera/camera_info at stamp ",
+                " has width 640, height 480; expected the image's width 6, height 4 (5 of 5 "
+                "images)")  # fmt: skip
+    assert all(part in report.summary() for part in expected), report.summary()
+    code, output = run(["ros2", "run", "dart_trainer", "train", "--sessions", str(root),
+                        "--out", str(tmp_path / "ckpt"), "--epochs", "1",
+                        "--heldout-fraction", "0.34", "--val-fraction", "0"], tmp_path)  # fmt: skip
+    assert code == 0, output
+    assert f"train: warning: {root}/episode_0001: " in output and expected[1] in output, output

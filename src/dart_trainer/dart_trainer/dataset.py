@@ -61,6 +61,7 @@ __all__ = [
 # (`/robot2/hsr/cmd_vel` for a session recorded under `-r __ns:=/robot2`).
 READ = (
     names.IMAGE,
+    names.CAMERA_INFO,
     names.SUPERVISOR_CMD,
     names.EXECUTED_CMD,
     names.SIGMA,
@@ -100,7 +101,8 @@ ERRORS = (
     "executed_without_image",
     "nonfinite",
 )
-NOT_ERRORS = ("terminal", "offset_head", "offset_tail", "duplicates", "samples_without_pose")
+NOT_ERRORS = ("terminal", "offset_head", "offset_tail", "duplicates", "samples_without_pose",
+              "camera_info_mismatch")  # fmt: skip
 COUNTS = ("images", "samples", *ERRORS, *NOT_ERRORS)
 
 
@@ -124,6 +126,9 @@ class EpisodeReport:
     samples_without_pose: int = 0  # kept samples whose image has no hsr/joint_states of its
     # stamp carrying base_x, base_y, base_theta: their pose is NaN (a pose_input policy
     # refuses them; the others do not need it)
+    camera_info_mismatch: int = 0  # images whose camera_info of the same stamp gives another
+    # width or height: the images train as they are, but the recorded intrinsics are not theirs
+    camera_info_note: str = ""  # the first mismatch, naming the fields
 
     @property
     def unmatched(self) -> int:
@@ -152,6 +157,8 @@ class Report:
                 f"{names.JOINT_STATES} of the image's stamp): poses are NaN there, which a "
                 "policy with pose_input refuses"
             )
+        lines += [f"  {e.session}/{e.dir}: {e.camera_info_note}" for e in self.episodes
+                  if e.camera_info_mismatch]  # fmt: skip
         lines += [f"  skipped {e.path} (status {e.status})" for e in self.skipped]
         return "\n".join(lines)
 
@@ -350,12 +357,12 @@ def _base_pose(msg) -> tuple[float, float, float]:
 
 
 def _read_bag(bag: Path):
-    """Images, labels, commands and base poses by stamp, Sigmas by log time, the done stamp,
-    duplicates."""
+    """Images, labels, commands, base poses and camera_info sizes by stamp, Sigmas by log
+    time, the done stamp, duplicates."""
     if not (bag / "metadata.yaml").is_file():
         raise DatasetError(f"{bag}: not a rosbag2 bag (no metadata.yaml)")
     by_topic = {names.IMAGE: {}, names.SUPERVISOR_CMD: {}, names.EXECUTED_CMD: {},
-                names.JOINT_STATES: {}}  # fmt: skip
+                names.JOINT_STATES: {}, names.CAMERA_INFO: {}}  # fmt: skip
     sigmas, done, duplicates = [], None, 0
     try:
         with AnyReader([bag], default_typestore=TYPESTORE) as reader:
@@ -386,6 +393,8 @@ def _read_bag(bag: Path):
                         store[stamp] = _image(msg, bag)
                     elif name == names.JOINT_STATES:
                         store[stamp] = _base_pose(msg)
+                    elif name == names.CAMERA_INFO:
+                        store[stamp] = (int(msg.height), int(msg.width))
                     else:
                         store[stamp] = tuple(twist_to_action(msg.twist))
     except BAG_ERRORS as err:
@@ -401,7 +410,7 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
     if not bag.is_dir():
         raise DatasetError(f"{bag}: no such bag directory (episode {entry.episode}, "
                            f"status {entry.status})")  # fmt: skip
-    images, labels, executed, joints, sigmas, done, duplicates = _read_bag(bag)
+    images, labels, executed, joints, infos, sigmas, done, duplicates = _read_bag(bag)
     frames = np.array(sorted(images), dtype=np.int64)
     shapes = {img.shape for img in images.values()}
     if len(shapes) > 1:
@@ -439,8 +448,9 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
     poses = np.array([joints.get(s, NO_POSE) for s in stamps.tolist()], dtype=float)
     poses = poses.reshape(-1, 3)
     counts["samples_without_pose"] = int(np.sum(~np.all(np.isfinite(poses), axis=1)))
+    counts["camera_info_mismatch"], note = _camera_info_mismatch(images, infos)
     report = EpisodeReport(str(entry.session), entry.episode, entry.dir, len(frames),
-                           len(keep), **counts)  # fmt: skip
+                           len(keep), **counts, camera_info_note=note)  # fmt: skip
     shape = next(iter(shapes), (0, 0, 3))
     return Episode(
         images=np.stack([images[s] for s in stamps.tolist()])
@@ -452,6 +462,19 @@ def read_episode(entry: EpisodeEntry, *, label_offset: int = 0) -> Episode:
         stamps=stamps,
         report=report,
         poses=poses,
+    )
+
+
+def _camera_info_mismatch(images: dict, infos: dict) -> tuple[int, str]:
+    """How many images a camera_info of their stamp gives another size; the first, in words."""
+    bad = sorted(s for s, size in infos.items() if s in images and images[s].shape[:2] != size)
+    if not bad:
+        return 0, ""
+    (height, width), image = infos[bad[0]], images[bad[0]]
+    return len(bad), (
+        f"{names.CAMERA_INFO} at stamp {bad[0]} has width {width}, height {height}; expected "
+        f"the image's width {image.shape[1]}, height {image.shape[0]} ({len(bad)} of "
+        f"{len(images)} images)"
     )
 
 

@@ -46,6 +46,7 @@ class RoundResult:
     val_loss: float | None
     train_wall_s: float
     skipped: list = field(default_factory=list)  # "path (status)" of episodes not read
+    warnings: list = field(default_factory=list)  # read, but not as recorded should be
 
 
 def learner_config(trunk: str, pose_input: bool, images) -> PolicyConfig | None:
@@ -175,6 +176,11 @@ def train_round(
         val_loss=report.best_val_loss,
         train_wall_s=report.wall_s,
         skipped=[f"{e.path} ({e.status})" for e in data.report.skipped],
+        warnings=[
+            f"{e.session}/{e.dir}: {e.camera_info_note}"
+            for e in data.report.episodes
+            if e.camera_info_mismatch
+        ],
     )
     (Path(path) / "round.json").write_text(json.dumps(asdict(result), indent=2))
     return result
@@ -282,6 +288,8 @@ def main(argv=None) -> int:
         return 2
     for line in result.skipped:
         print(f"train: skipped {line}", file=sys.stderr)
+    for line in result.warnings:
+        print(f"train: warning: {line}", file=sys.stderr)
     print(f"checkpoint: {result.checkpoint}")
     print(f"fit on {len(result.trained_on)} episodes; Sigma estimated on {result.heldout}")
     if result.sigma is not None:

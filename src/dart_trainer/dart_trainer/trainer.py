@@ -188,6 +188,8 @@ class Trainer(Node):
             self._status("failed", str(err))
             return
         self.last_result = result
+        for line in result.warnings:
+            self.get_logger().warning(f"round {self.round}: {line}")
         if result.sigma is not None:
             if self.sigma_reference is None:
                 self.sigma_reference = result.sigma_hat
