@@ -77,6 +77,13 @@ BENCHMARKS = (
     ),
     Bench("blind_baselines", smoke="--seeds 2 --demos 1 --horizon 30", timeout=3600, study=True),
     Bench("expert_success", smoke="--seeds 2 --noise 0 0.1", timeout=3600, study=True),
+    Bench("close_grace", smoke="--kills 2 --gap-min 1 --gap-max 2", timeout=1800, study=True),
+    Bench(
+        "soak",
+        smoke="--minutes 0.5 --every 2 --warmup 0.1 --out /tmp/dart_soak_smoke",
+        timeout=4500,
+        study=True,
+    ),  # an hour: the issue's soak, only with --studies
 )
 HELPERS = {
     "bench_result": "the rows' format, imported by every benchmark",

@@ -132,7 +132,7 @@ def test_statuses_missed_under_load_still_place_every_observation():
     assert router.unassigned == 0
 
 
-def test_a_message_after_its_episode_closed_is_counted_late_not_written():
+def test_a_message_after_its_episode_closed_is_counted_late_not_written():  # or duplicate
     router, sink, clock = make(close_grace=0.5)
     observe(router, 0, 0)
     observe(router, 0, 1, done=True)
@@ -142,9 +142,9 @@ def test_a_message_after_its_episode_closed_is_counted_late_not_written():
     clock.now += 0.3
     assert [r.episode for r in router.tick()] == [0]
     router.message(T.label, s(1), b"too late")
-    router.message(T.image, s(0), b"too late")
+    router.message(T.image, s(0), b"too late")  # its stamp is in the bag: a resend
     (record,) = sink.closed
-    assert record.late == 2 and sink.saved.count(0) == 2
+    assert (record.late, record.duplicates) == (1, 1) and sink.saved.count(0) == 2
     assert sink.stamps(0, T.label) == [s(0)]  # the late ones never reach the bag
     assert record.counts[T.image] == 2
 
@@ -259,3 +259,54 @@ def test_a_failed_write_stops_recording_and_closes_what_is_open():
     assert sink.stops == [(router.stopped, None)] and router.open_episodes() == []
     observe(router, 0, 2)  # ignored from now on
     assert len(sink.bags[0]) == 5 and router.pending == []
+
+
+def answered_episode(router, steps: int = 3, *, terminal_info: bool = True):
+    """Episode 0 as a real-time graph records it: every observation, the terminal one too,
+    with its camera_info, label and executed command; the done status after the terminal."""
+    for i in range(steps + 1):
+        done = i == steps
+        router.message(T.image, s(i), b"image%d" % i)
+        if terminal_info or not done:
+            router.message(INFO, s(i), b"info%d" % i)
+        if not done:
+            router.message(T.label, s(i), b"label%d" % i)
+            router.message(T.executed, s(i), b"exec%d" % i)
+        router.status(status(0, i, done=done, success=done), b"status%d" % i)
+    router.message(T.label, s(steps), b"terminal label")  # the teleop answers it too
+
+
+def test_an_ended_episode_with_nothing_more_due_closes_at_once_without_the_grace():
+    router, sink, _ = make(close_grace=0.5)
+    answered_episode(router)
+    assert sink.closed == []  # the terminal's executed command is still due
+    router.message(T.executed, s(3), b"terminal exec")
+    (record,) = sink.closed  # no tick, no grace: a kill now leaves nothing to repair
+    assert record.status == "complete" and record.counts[T.image] == 4
+    assert not any(record.unmatched.values()) and router.open_episodes() == []
+    router.message(T.label, s(3), b"resent")  # a resend of a sample the bag holds
+    router.message(T.executed, s(2), b"resent")
+    assert (record.late, record.duplicates) == (0, 2)
+    assert sink.stamps(0, T.label) == [s(0), s(1), s(2), s(3)]
+
+
+def test_an_ended_episode_missing_a_sample_waits_for_it_or_for_the_grace():
+    router, sink, _ = make(close_grace=0.5)
+    answered_episode(router, terminal_info=False)
+    router.message(T.executed, s(3), b"terminal exec")
+    assert sink.closed == []  # the terminal's camera_info has not come
+    router.message(INFO, s(3), b"info3")
+    assert [r.episode for r in sink.closed] == [0]
+    router2, sink2, clock2 = make(close_grace=0.5)
+    answered_episode(router2, terminal_info=False)  # and it never comes: the grace closes it
+    clock2.now += 0.5
+    assert [r.episode for r in router2.tick()] == [0] and sink2.closed[0].status == "complete"
+
+
+def test_discard_after_an_early_close_takes_the_episode_that_ended():
+    router, sink, _ = make(close_grace=0.5)
+    answered_episode(router)
+    router.message(T.executed, s(3), b"terminal exec")  # closed at once
+    record = router.discard()  # the operator judged it after its end
+    assert record is sink.closed[0] and record.status == "discarded"
+    assert router.discard() is None  # once

@@ -110,13 +110,13 @@ def test_bad_start_up_parameters_exit_with_the_reason(domain, params, reason):
     assert re.search(reason, run.stderr) and "invalid start-up parameters" in run.stderr
 
 
-def test_lockstep_observations_are_kept_until_acknowledged_real_time_keeps_the_last_10(
-    sim, ros_context
-):
-    # A keep-last writer drops its oldest sample, acknowledged or not (issue 12).
+def test_lockstep_observations_are_kept_for_100_steps_real_time_for_the_last_10(sim, ros_context):
+    # A writer keeps its last `depth` samples for a NACK (issue 12); never keep-all, which a
+    # dead reader blocks until the sim's publish fails (qos.py).
     for pub in (sim.image_pub, sim.info_pub, sim.joints_pub, sim.objects_pub):
-        assert pub.qos_profile.history == HistoryPolicy.KEEP_ALL, pub.topic_name
-        assert pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE, pub.topic_name
+        profile = pub.qos_profile
+        assert (profile.history, profile.depth) == (HistoryPolicy.KEEP_LAST, 100), pub.topic_name
+        assert profile.reliability == ReliabilityPolicy.RELIABLE, pub.topic_name
     real_time = Sim(context=ros_context, parameter_overrides=[Parameter("lockstep", value=False)])
     try:
         profile = real_time.image_pub.qos_profile

@@ -1,6 +1,6 @@
 """QoS profiles of the contract, each named for what it is."""
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 __all__ = ["COMMAND_QOS", "LATCHED_EVENTS_QOS", "LATCHED_QOS", "LOCKSTEP_QOS", "SENSOR_QOS"]
 
@@ -10,15 +10,17 @@ COMMAND_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
 # Camera, camera info and the sim's state: reliable, depth 10 (the contract's table).
 SENSOR_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # The lockstep sim's observations (image, camera info, joint states, objects): reliable,
-# keep-all. A keep-last writer drops its oldest sample when a new one comes, acknowledged or
-# not, so a sample lost in transport to a starved reader (Fast DDS shared memory recycles
-# buffers the reader has not read) is gone once the sim has run `depth` steps ahead; a
-# keep-all writer keeps each sample until every matched reader has acknowledged it, so the
-# reader's NACK always finds it. A reader that stops acknowledging blocks the writer (the
-# sim waits: lockstep has no deadline). History is not a matched policy: any reader fits.
-LOCKSTEP_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_ALL, depth=10, reliability=ReliabilityPolicy.RELIABLE
-)
+# keep-last LOCKSTEP_DEPTH (100). A writer keeps only its last `depth` samples for a reader's
+# NACK, so a sample lost in transport to a starved reader (Fast DDS shared memory recycles
+# buffers the reader has not read) is gone once the sim has run `depth` steps ahead: at 10 it
+# was (a reader stopped for 15 steps lost 4 of 61 images), at 100 a reader may lag 100 steps.
+# Not keep-all: a keep-all writer waits for every matched reader's acknowledgement, and a
+# SIGKILLed recorder's readers stay matched until their lease ends (Fast DDS: 20 s), so after
+# max_samples_per_instance (400) steps the sim's publish failed ("cannot publish data") and the
+# sim died (benchmarks/close_grace.py, 16 recorder kills). History is not a matched policy:
+# any reader fits.
+LOCKSTEP_DEPTH = 100
+LOCKSTEP_QOS = QoSProfile(depth=LOCKSTEP_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 # Latched: the last message stays available to a subscriber that starts late (Sigma, the
 # episode status, the recorder status, the trainer's checkpoint).
 LATCHED_QOS = QoSProfile(

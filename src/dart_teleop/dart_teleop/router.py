@@ -18,8 +18,14 @@ and a status of an episode already closed (the rest of a discarded one), are cou
 is counted as a duplicate, not written.
 
 An episode ends when its status says done (its bag stays open `close_grace` seconds more for
-late messages), or when a status of another episode supersedes it (a reset mid-episode). The
-router does no I/O: it calls its sink, which opens, writes and closes the bags.
+late messages), or when a status of another episode supersedes it (a reset mid-episode). An
+episode ended by its done status closes at once, without the grace, when nothing more is due:
+every observation, the terminal one too, has its label and its executed command, and every
+other stamped topic holds one sample per observation. A recorder killed then loses nothing
+and leaves nothing to repair, where before a kill up to close_grace plus one housekeeping
+period after each end left a whole episode `recording`. A second sample of a stamp already
+in a closed bag is a duplicate there, not late. The router does no I/O: it calls its sink,
+which opens, writes and closes the bags.
 """
 
 from __future__ import annotations
@@ -163,9 +169,10 @@ class EpisodeRouter:
                 self.unassigned += len(self.pending) - self.pending_limit
                 del self.pending[: -self.pending_limit]
         elif episode == "late":
-            self._count_late()
+            self._count_late(topic, stamp)
         else:
             self._write(episode, topic, stamp, data)
+            self._close_if_whole(episode)
 
     def sigma(self, data: bytes) -> None:
         """A new Sigma: into the current bag (at the latest stamp seen) and every later one."""
@@ -197,6 +204,8 @@ class EpisodeRouter:
             cur.done_at = self.clock()
             cur.terminal = status.stamp
         self._release_pending()
+        if self.current is cur:
+            self._close_if_whole(cur)
 
     def episode_of(self, stamp: int) -> OpenEpisode | str | None:
         """The open episode a stamp belongs to; "late" if its episode closed; None if ahead."""
@@ -224,10 +233,16 @@ class EpisodeRouter:
         return [e for e in (self.closing, self.current) if e]
 
     def discard(self) -> EpisodeRecord | None:
-        """Close the current (or else the closing) episode as `discarded`; its record."""
+        """Close the current (or else the closing) episode as `discarded`; its record. With
+        none open, the last closed one is marked `discarded` (the operator judges an episode
+        once it has ended); None when there is none or it is discarded already."""
         episode = self.current or self.closing
         if episode is None:
-            return None
+            last = self.last_closed
+            if last is None or last.record.status == "discarded":
+                return None
+            last.record.status = "discarded"
+            return last.record
         self._close(episode, status="discarded")
         return episode.record
 
@@ -278,9 +293,24 @@ class EpisodeRouter:
             elif episode is None:
                 self.pending.append((topic, stamp, data))
             elif episode == "late":
-                self._count_late()
+                self._count_late(topic, stamp)
             else:
                 self._write(episode, topic, stamp, data)
+
+    def _whole(self, episode: OpenEpisode) -> bool:
+        """Ended by its done status, and nothing more is due (see the module's text)."""
+        if episode.terminal is None or not episode.images:
+            return False
+        if not episode.images <= episode.labels or not episode.images <= episode.executed:
+            return False
+        unstamped = (self.topics.episode, self.topics.sigma)
+        n = len(episode.images)
+        return all(count == n for topic, count in episode.counts.items() if topic not in unstamped)
+
+    def _close_if_whole(self, episode: OpenEpisode) -> None:
+        open_now = episode is self.current or episode is self.closing
+        if not self.stopped and open_now and self._whole(episode):
+            self._close(episode)
 
     def _write(self, episode: OpenEpisode, topic: str, stamp: int, data: bytes) -> None:
         record = episode.record
@@ -306,10 +336,15 @@ class EpisodeRouter:
         if kind is not None:
             kind.add(stamp)
 
-    def _count_late(self) -> None:
-        """A message for an episode whose bag is closed: counted in its record."""
-        self.last_closed.record.late += 1
-        self.sink.save(self.last_closed.record)
+    def _count_late(self, topic: str, stamp: int) -> None:
+        """A message for an episode whose bag is closed: counted in its record, as a duplicate
+        when the bag holds that topic's sample of that stamp already (a resend), else late."""
+        closed = self.last_closed
+        if (topic, stamp) in closed.seen:
+            closed.record.duplicates += 1
+        else:
+            closed.record.late += 1
+        self.sink.save(closed.record)
 
     def _finish(self, episode: OpenEpisode) -> None:
         """Close (or keep for close_grace) an episode superseded by a new one."""

@@ -23,12 +23,13 @@ node, carries the flag. A command clears it. A real-time sim that no command has
 yet is idle and says nothing.
 
 In lockstep the observation writers (image, camera info, joint states, objects) are reliable
-keep-all (qos.LOCKSTEP_QOS): the sim runs ahead of a starved recorder, and a keep-last writer
-drops the oldest sample when a new one comes, acknowledged or not, so an image Fast DDS lost
-in shared-memory transport was gone before the reader's NACK came (issue 12). Keep-all keeps
-each sample until every matched reader has acknowledged it. Waiting for the acknowledgement
-of each image instead (publisher.wait_for_all_acked) costs up to a heartbeat period (3 s)
-per step: a reader acknowledges on the writer's heartbeat. Real time stays keep-last 10.
+keep-last 100 (qos.LOCKSTEP_QOS): the sim runs ahead of a starved recorder, and a writer
+keeps only its last `depth` samples for a reader's NACK, so at 10 an image Fast DDS lost in
+shared-memory transport was gone before the reader asked for it again (issue 12). Not
+keep-all: a SIGKILLed reader stays matched until its lease ends and a keep-all writer waits on
+it until its publish fails (qos.py). Waiting for the acknowledgement of each image instead
+(publisher.wait_for_all_acked) costs up to a heartbeat period (3 s) per step: a reader
+acknowledges on the writer's heartbeat. Real time stays keep-last 10.
 
 Sim time runs on across episodes, so stamps are unique and /clock never goes back.
 With wait_for_subscribers:=N an episode's first observation waits until the camera publisher
@@ -130,7 +131,7 @@ class Sim(Node):
         self._camera_info = self._make_camera_info()
 
         self.clock_pub = self.create_publisher(ClockMsg, names.CLOCK, 10)
-        # Lockstep: keep-all writers, so no observation is lost to a starved reader (qos.py).
+        # Lockstep: keep-last 100 writers, so a starved reader may lag 100 steps (qos.py).
         sensor, state = (qos.LOCKSTEP_QOS,) * 2 if self.lockstep else (qos.SENSOR_QOS, 10)
         self.image_pub = self.create_publisher(Image, names.IMAGE, sensor)
         self.info_pub = self.create_publisher(CameraInfo, names.CAMERA_INFO, sensor)
