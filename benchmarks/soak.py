@@ -90,17 +90,11 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def episode_check(bag_dir: Path, typestore) -> dict:
+def episode_check(bag_dir: Path) -> dict:
     """Per-topic counts of what an episode's bag lacks, read back in full with rosbags."""
-    from rosbags.highlevel import AnyReader
+    from dart_teleop.bag import header_stamps
 
-    stamps = {}
-    with AnyReader([bag_dir], default_typestore=typestore) as reader:
-        for connection, _, raw in reader.messages():
-            msg = reader.deserialize(raw, connection.msgtype)
-            if hasattr(msg, "header"):
-                key = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                stamps.setdefault(connection.topic, set()).add(key)
+    stamps = {topic: set(found) for topic, found in header_stamps(bag_dir).items()}
     images = stamps.get(OBSERVATIONS[0], set())
     answered = images - {max(images)} if images else set()
     missing = {t: len(images - stamps.get(t, set())) for t in OBSERVATIONS[1:]}
@@ -162,7 +156,6 @@ def main() -> int:
     (args.out / "session.log").write_text(output)
 
     from dart_interface.manifest import read_manifest
-    from dart_teleop.bag import TYPESTORE
 
     records = read_manifest(data / "soak").episodes
     episodes, missing = [], {t: 0 for t in OBSERVATIONS[1:] + ANSWERS}
@@ -170,7 +163,7 @@ def main() -> int:
         found = {"episode": record.episode, "status": record.status, "steps": record.steps,
                  "unmatched": dict(record.unmatched)}  # fmt: skip
         try:
-            found.update(episode_check(data / "soak" / record.dir, TYPESTORE))
+            found.update(episode_check(data / "soak" / record.dir))
             for topic, n in found["missing"].items():
                 missing[topic] += n
         except Exception as err:  # an unreadable bag is a finding, not a crash

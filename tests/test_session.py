@@ -19,7 +19,6 @@ import time
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
-from rosbags.highlevel import AnyReader
 from std_msgs.msg import String
 
 from dart_bringup import session
@@ -27,7 +26,7 @@ from dart_bringup.probe import EpisodeProbe
 from dart_interface import names, qos
 from dart_interface.manifest import EpisodeRecord, read_manifest
 from dart_interface.status import TeleopStatus, TrainerStatus
-from dart_teleop.bag import TYPESTORE
+from dart_teleop.bag import header_stamps
 from dart_teleop.session import Session
 
 pytestmark = pytest.mark.graph
@@ -36,17 +35,6 @@ pytestmark = pytest.mark.graph
 def session_command(tmp_path, *argv):
     return [sys.executable, "-m", "dart_bringup.session", "--data-dir", str(tmp_path / "data"),
             "--session", "s", "--no-console", "--source", "simulated", *argv]  # fmt: skip
-
-
-def stamps_by_topic(bag_dir) -> dict[str, list[int]]:
-    found = {}
-    with AnyReader([bag_dir], default_typestore=TYPESTORE) as reader:
-        for connection, _, raw in reader.messages():
-            msg = reader.deserialize(raw, connection.msgtype)
-            if hasattr(msg, "header"):
-                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-                found.setdefault(connection.topic, []).append(stamp)
-    return found
 
 
 def test_a_real_time_simulated_human_session_records_whole_episodes(tmp_path):
@@ -62,7 +50,7 @@ def test_a_real_time_simulated_human_session_records_whole_episodes(tmp_path):
     assert [r.status for r in records] == ["complete", "complete"]
     for record in records:
         assert not any(record.unmatched.values()), record.unmatched
-        stamps = stamps_by_topic(tmp_path / "data" / "s" / record.dir)
+        stamps = header_stamps(tmp_path / "data" / "s" / record.dir)
         images = set(stamps["/hsr/head_camera/image_raw"])
         labels, executed = set(stamps["/dart/supervisor/cmd_vel"]), set(stamps["/hsr/cmd_vel"])
         assert len(images) == record.steps + 1  # the first observation and one per step

@@ -35,6 +35,7 @@ __all__ = [
     "EpisodeBag",
     "SalvageError",
     "Salvaged",
+    "header_stamps",
     "recorded_namespace",
     "salvage",
     "summarize",
@@ -143,6 +144,19 @@ def summarize(path: Path) -> Salvaged:
     """What a whole (closed) bag holds, as salvage() reports it; rosbags' error if unreadable."""
     with AnyReader([Path(path)], default_typestore=TYPESTORE) as reader:
         return _summary((c.topic, t, bytes(d)) for c, t, d in reader.messages())
+
+
+def header_stamps(path: Path) -> dict[str, list[int]]:
+    """Each topic's header stamps (ns) in a whole bag, in log order, read back with rosbags;
+    topics without a std_msgs/Header are left out."""
+    found = {}
+    with AnyReader([Path(path)], default_typestore=TYPESTORE) as reader:
+        for connection, _, raw in reader.messages():
+            msg = reader.deserialize(raw, connection.msgtype)
+            if hasattr(msg, "header"):
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                found.setdefault(connection.topic, []).append(stamp)
+    return found
 
 
 def _summary(rows, lost_bytes: int = 0) -> Salvaged:
