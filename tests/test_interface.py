@@ -162,3 +162,22 @@ def test_graph_namespace_falls_back_through_the_anchor_topics():
     assert names.graph_namespace(["/clock"]) == "/"
     with pytest.raises(ValueError, match="several namespaces"):
         names.graph_namespace(["/a/hsr/episode", "/b/hsr/episode"])
+
+
+def test_a_throttle_lets_each_kind_of_line_through_once_a_period_and_counts_the_rest():
+    from dart_interface.throttle import Throttle
+
+    now = [0.0]
+    throttle = Throttle(5.0, clock=lambda: now[0], kinds=2)
+    a = "/hsr/cmd_vel: no header stamp at byte 12"
+    assert throttle.line(a) == a
+    assert throttle.line(a.replace("12", "40")) is None  # the same kind, another number
+    b = "/hsr/episode: step must be an integer; got 'x'"
+    assert throttle.line(b) == b  # a second, different error is not hidden (per call site it was)
+    now[0] = 5.0
+    assert throttle.line(a) == f"{a} (1 more like it in the last 5.0 s)"
+    assert throttle.line(a) is None
+    assert throttle.line("a third kind") == "a third kind"  # 2 kinds kept: b forgotten
+    assert throttle.line(b) == b
+    with pytest.raises(ValueError, match="period must be >= 0 s; got -1"):
+        Throttle(-1)

@@ -182,8 +182,9 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
 def test_trainer_node_publishes_a_sigma_the_injector_applies(
     session, tmp_path, domain, ros_context
 ):
+    import rclpy
     from diagnostic_msgs.msg import DiagnosticStatus
-    from std_msgs.msg import String
+    from std_msgs.msg import Float64MultiArray, String
     from std_srvs.srv import Trigger
 
     from dart_bringup.launch import NodeProcess
@@ -235,6 +236,34 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
         labels = np.random.default_rng(0).uniform(-0.02, 0.02, size=(2000, 3))
         executed = probe.execute(labels)
         assert_covariance(executed - labels, np.asarray(result["sigma"]))
+
+        # A trainer SIGKILLed and started again on its out_dir (the session's respawn) goes
+        # on: its latched Sigma, checkpoint and status come back, the next round is round 2.
+        nodes[1].process.kill()
+        nodes[1].process.wait(30)
+        # The reference of the relative alpha comes from round 1's result: made 4x larger
+        # there, round 2 must scale by it (its own Sigma_hat, from the same data, would not).
+        first = tmp_path / "runs" / "round_01" / "round.json"
+        reference = 4 * np.asarray(result["sigma_hat"])
+        first.write_text(json.dumps({**result, "sigma_hat": reference.tolist()}))
+        sigmas = []
+        later = rclpy.create_node("later_joiner", context=ros_context)
+        later.create_subscription(Float64MultiArray, "dart/sigma", sigmas.append, LATCHED_QOS)
+        probe.executor.add_node(later)
+        nodes[1] = NodeProcess("dart_trainer", "trainer", trainer_params, domain=domain,
+                               log_dir=tmp_path, append=True)  # fmt: skip
+        assert probe.spin_until(lambda: sigmas and statuses[-1].message.startswith(
+            "resumed after round 1"), 60), nodes[1].log()  # fmt: skip
+        np.testing.assert_allclose(np.reshape(sigmas[-1].data, (3, 3)), result["sigma"])
+        assert (statuses[-1].round, statuses[-1].checkpoint) == (1, checkpoints[0])
+        assert train.wait_for_service(timeout_sec=30)
+        reply = probe.spin_call(train, Trigger.Request())
+        assert reply.success and "round 2 started" in reply.message, reply.message
+        assert probe.spin_until(lambda: statuses[-1].state == "done" and statuses[-1].round == 2,
+                                240), nodes[1].log()  # fmt: skip
+        second = json.loads((tmp_path / "runs" / "round_02" / "round.json").read_text())
+        expected = 3.0 * second["horizon"] * np.trace(reference)
+        assert second["alpha"] == pytest.approx(expected, rel=1e-6), (second, result)
     finally:
         probe.destroy()
         codes = [n.stop() for n in nodes]

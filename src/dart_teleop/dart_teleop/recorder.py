@@ -44,6 +44,7 @@ from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.qos import LATCHED_QOS
 from dart_interface.status import EpisodeStatus, RecorderStatus
+from dart_interface.throttle import Throttle
 from dart_teleop.bag import STORAGES, EpisodeBag, summarize
 from dart_teleop.cdr import bag_qos, header_stamp
 from dart_teleop.router import ROLES, EpisodeRouter, Topics
@@ -90,6 +91,7 @@ class Recorder(Node):
 
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
+        self.errors = Throttle(5.0)  # bad messages: each kind once per 5 s
         p = declare_parameters(self, PARAMS)
         self.storage, self.flush_period = p["storage"], p["flush_period"]
         self.min_free = p["min_free_mb"] * 2**20
@@ -184,7 +186,8 @@ class Recorder(Node):
                 stamp = header_stamp(data)
             except ValueError as err:
                 self.router.unassigned += 1
-                self.get_logger().error(f"{self.names[topic]}: {err}", throttle_duration_sec=5.0)
+                if line := self.errors.line(f"{self.names[topic]}: {err}"):
+                    self.get_logger().error(line)
                 return
             self.router.message(self.names[topic], stamp, data)
 
@@ -192,7 +195,8 @@ class Recorder(Node):
         try:
             status = EpisodeStatus.from_msg(deserialize_message(data, DiagnosticStatus))
         except (ValueError, RuntimeError) as err:  # RuntimeError: rmw's, for broken CDR
-            self.get_logger().error(f"not recorded: {err}", throttle_duration_sec=5.0)
+            if line := self.errors.line(f"not recorded: {err}"):
+                self.get_logger().error(line)
             return
         if self.rejoining:
             self._rejoin(status)

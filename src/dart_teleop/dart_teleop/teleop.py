@@ -33,6 +33,7 @@ from dart_interface.node_main import POLL, run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.status import EpisodeStatus, TeleopStatus
 from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
+from dart_interface.throttle import Throttle
 
 PARAMS = (
     ParamSpec("source", "algorithmic", "who supervises: a registered supervisor source "
@@ -46,6 +47,7 @@ SERVICE_TIMEOUT = 2.0  # s a key waits for its service before it says the servic
 class Teleop(Node):
     def __init__(self, **kwargs):
         super().__init__("teleop", **kwargs)
+        self.errors = Throttle(5.0)  # bad statuses: each kind once per 5 s
         source = self._source_name()
         try:
             factory = load_supervisor(source)
@@ -87,7 +89,8 @@ class Teleop(Node):
         try:
             self.episode = EpisodeStatus.from_msg(msg)
         except ValueError as err:
-            self.get_logger().error(f"hsr/episode: {err}", throttle_duration_sec=5.0)
+            if line := self.errors.line(f"hsr/episode: {err}"):
+                self.get_logger().error(line)
 
     # --- episode keys ---------------------------------------------------------------------
     def key_callback(self, msg: String) -> None:

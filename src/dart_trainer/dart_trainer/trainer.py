@@ -13,8 +13,15 @@
 A round is dart_trainer.offline.train_round: fit on all but `heldout_fraction` of the
 episodes (stopping early on `val_sessions` when given), Sigma_hat on the held-out ones, scaled
 by `alpha` (relative to the first round's Sigma_hat unless `relative` is false).
+
+A trainer started on an out_dir that holds rounds (one the session respawned after a crash)
+goes on from the last: it numbers on, keeps the first round's Sigma_hat as the reference of
+a relative alpha and the Sigmas so far, and republishes the last round's Sigma, checkpoint
+and status (latched: they died with the old process), so that a node that (re)joins gets them.
+The train_after count starts again from its start.
 """
 
+import json
 import threading
 import time
 from pathlib import Path
@@ -32,6 +39,7 @@ from dart_interface.messages import sigma_to_msg
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.status import EpisodeStatus, TrainerStatus
+from dart_interface.throttle import Throttle
 from dart_trainer.offline import train_round
 from dart_trainer.training import TrainConfig
 
@@ -69,6 +77,7 @@ class Trainer(Node):
         self.round = 0
         self.sigma_reference = None  # the first round's Sigma_hat (relative alpha)
         self.sigma_history = []
+        self.errors = Throttle(5.0)  # bad statuses: each kind once per 5 s
         self.ended = set()  # episodes seen done on hsr/episode
         self.thread = None
         self.last_result = None
@@ -80,12 +89,42 @@ class Trainer(Node):
             DiagnosticStatus, names.TRAINER_STATUS, qos.LATCHED_QOS
         )
         self._status("idle", "no round yet")
+        self._resume_rounds()
         self.pending = None  # train_after: (open bags to wait for, deadline)
         self.create_timer(0.1, self.pending_callback)
         self.create_service(Trigger, names.TRAIN, self.train_callback)
         self.create_subscription(
             DiagnosticStatus, names.EPISODE, self.episode_callback, qos.LATCHED_QOS
         )
+
+    def _resume_rounds(self) -> None:
+        """Go on from the rounds already in out_dir (see the module's text)."""
+        out = Path(self._value("out_dir"))
+        results = []
+        for path in sorted(out.glob("round_[0-9]*/round.json")):
+            try:
+                results.append((int(path.parent.name.split("_", 1)[1]),
+                                json.loads(path.read_text())))  # fmt: skip
+            except (OSError, ValueError) as err:
+                self.get_logger().warning(f"out_dir: {path} is not a round's result ({err}); "
+                                          "left out")  # fmt: skip
+        if not results:
+            return
+        results.sort(key=lambda item: item[0])
+        self.round, last = results[-1]
+        hats = [r["sigma_hat"] for _, r in results if r.get("sigma_hat") is not None]
+        self.sigma_reference = hats[0] if hats else None
+        self.sigma_history = [r["sigma"] for _, r in results if r.get("sigma") is not None]
+        if self.sigma_history:
+            self.sigma_pub.publish(sigma_to_msg(self.sigma_history[-1]))
+        checkpoint = last.get("checkpoint") or ""
+        if checkpoint:
+            self.checkpoint_pub.publish(String(data=checkpoint))
+        self._status("done", f"resumed after round {self.round} in {out}", checkpoint)
+        said = f"resumed after round {self.round} in {out}"
+        if self.sigma_history:
+            said += f"; republished Sigma diag {_diag(self.sigma_history[-1])}"
+        self.get_logger().info(said)
 
     def _value(self, name):
         try:
@@ -105,8 +144,8 @@ class Trainer(Node):
         try:
             status = EpisodeStatus.from_msg(msg)
         except ValueError as err:
-            self.get_logger().error(f"ignored a status on {names.EPISODE}: {err}",
-                                    throttle_duration_sec=5.0)  # fmt: skip
+            if line := self.errors.line(f"ignored a status on {names.EPISODE}: {err}"):
+                self.get_logger().error(line)
             return
         if not status.done or status.episode in self.ended:
             return

@@ -41,6 +41,7 @@ from dart_interface import names, qos
 from dart_interface.human import HumanSource
 from dart_interface.params import ParamSpec
 from dart_interface.status import EpisodeStatus
+from dart_interface.throttle import Throttle
 from hsr_sim.expert import GAIN
 from hsr_sim.supervisor import TOP_SPEED, ExpertSource
 
@@ -118,6 +119,7 @@ class SimulatedHuman(HumanSource):
                                  p["human_seed"])  # fmt: skip
         self.next_delay, self.quit_after = p["next_delay"], p["episodes"]
         self.episode = None  # the episode number being driven
+        self.errors = Throttle(5.0)  # bad statuses: each kind once per 5 s
         self.ended = set()
         self.timer = None
         self.expert = ExpertSource(node, self._expert_label, gain=self.model.gain)
@@ -141,7 +143,8 @@ class SimulatedHuman(HumanSource):
         try:
             status = EpisodeStatus.from_msg(msg)
         except ValueError as err:
-            self.node.get_logger().error(f"hsr/episode: {err}", throttle_duration_sec=5.0)
+            if line := self.errors.line(f"hsr/episode: {err}"):
+                self.node.get_logger().error(line)
             return
         if (
             status.episode != self.episode

@@ -65,6 +65,7 @@ from dart_interface.status import (
     TeleopStatus,
     TrainerStatus,
 )
+from dart_interface.throttle import Throttle
 from dart_teleop.console.web import ConsoleServer, ProtocolError, is_loopback, pack_frame
 from dart_teleop.keymap import EPISODE_BINDINGS, KEY_HELP, MOVE_BINDINGS, SPEED_BINDINGS, Speeds
 
@@ -232,6 +233,7 @@ class OperatorInput:
 class ConsoleNode(Node):
     def __init__(self, **kwargs):
         super().__init__("console", **kwargs)
+        self.errors = Throttle(5.0)  # refused messages: each kind once per 5 s
         values = declare_parameters(self, PARAMS)
         host, token = values["host"], values["token"]
         if token and not TOKEN.fullmatch(token):
@@ -382,7 +384,8 @@ class ConsoleNode(Node):
 
     def _refuse(self, topic: str, why: str) -> None:
         self.problems[topic] = why
-        self.get_logger().error(f"{topic}: {why}", throttle_duration_sec=5.0)
+        if line := self.errors.line(f"{topic}: {why}"):
+            self.get_logger().error(line)
 
     def state(self) -> dict:
         """Everything the page shows, as JSON-able values."""
