@@ -39,7 +39,7 @@ NODES = ("recorder", "sim", "injector", "teleop", "trainer")
 EPISODE_END = r"session: episode \d+ \(seed \d+\) .* in \d+ steps"
 
 
-def children() -> dict[int, int]:
+def parent_pids() -> dict[int, int]:
     """pid -> parent pid of every process."""
     found = {}
     for entry in os.listdir("/proc"):
@@ -64,7 +64,7 @@ def rss_mb(pid: int) -> float:
 
 def node_memory(session_pid: int) -> dict[str, float]:
     """Resident MB per node: the node's process and its own children, found by command line."""
-    parents = children()
+    parents = parent_pids()
     tree = {session_pid}
     changed = True
     while changed:

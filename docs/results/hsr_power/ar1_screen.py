@@ -12,7 +12,7 @@ import numpy as np
 from dart_bringup.config import load_profile, seeds_of, start_seeds
 from dart_bringup.evaluate import evaluate_model
 from dart_bringup.pretrain import ensure_trunk
-from dart_bringup.screen import collect
+from dart_bringup.screen import collect, fit_demos
 from dart_bringup.supervisor import Supervisor, labelling_expert
 from dart_teleop.noise import NoiseConfig, make_noise_model
 from dart_trainer.dart_math import estimate_sigma, realised_covariance
@@ -104,16 +104,7 @@ with HsrClutterEnv(horizon=profile.horizon) as env:
         noise,
         np.random.default_rng([seed, 7]),
     )
-    images = np.concatenate([d0.images, d1.images])
-    model, report = fit(
-        images,
-        np.concatenate([d0.labels, d1.labels]),
-        np.concatenate([d0.episodes, d1.episodes + profile.demos_initial]),
-        config,
-        learner_config(trunk, profile.pose_input, images),
-        poses=np.concatenate([d0.poses, d1.poses]),
-        val=val,
-    )
+    model, report = fit_demos(d0, d1, profile, config, trunk, val)
     ev = evaluate_model(
         model,
         start_seeds(seed, "eval", profile.evaluations),

@@ -59,6 +59,20 @@ class Demos:
     collect_cpu_s: float = 0.0  # CPU seconds collecting them (after_episode's excluded)
 
 
+def fit_demos(first: Demos, more: Demos, profile, config, trunk: str, val):
+    """fit() on every demonstration so far: the N0 ones and a method's, numbered on after them."""
+    images = np.concatenate([first.images, more.images])
+    return fit(
+        images,
+        np.concatenate([first.labels, more.labels]),
+        np.concatenate([first.episodes, more.episodes + profile.demos_initial]),
+        config,
+        learner_config(trunk, profile.pose_input, images),
+        poses=np.concatenate([first.poses, more.poses]),
+        val=val,
+    )
+
+
 def collect(env, supervisor, seeds, noise, rng, *, policy=None, after_episode=None) -> Demos:
     """Demonstrations from `seeds`, executing `noise(label, rng, robot)` instead of each label,
     `robot` being `policy(observation)` (DAgger's robot command; None without a policy).
@@ -171,17 +185,8 @@ def screen_seed(args, profile, methods: list[Method], seed: int, trunk: str | No
         out = {"seed": seed, "sigma_hat": sigma_hat.tolist(), "round1_cpu_s": round1_cpu_s,
                "methods": {}}  # fmt: skip
 
-        def fit_on(more: Demos):  # every demonstration so far: the N0 and the method's
-            images = np.concatenate([d0.images, more.images])
-            return fit(
-                images,
-                np.concatenate([d0.labels, more.labels]),
-                np.concatenate([d0.episodes, more.episodes + profile.demos_initial]),
-                config,
-                learner_config(trunk, profile.pose_input, images),
-                poses=np.concatenate([d0.poses, more.poses]),
-                val=val,
-            )
+        def fit_on(more: Demos):
+            return fit_demos(d0, more, profile, config, trunk, val)
 
         print(f"[seed {seed}] Sigma_hat_1 std {np.sqrt(np.diag(sigma_hat)).round(3).tolist()}")
         for method in methods:
