@@ -30,8 +30,11 @@ def robot_nodes(namespace: str, data, logs, domain: int, seed: int) -> list[Node
         NodeProcess("dart_teleop", "recorder", {"data_dir": str(data),
                                                 "session": namespace.strip("/")},
                     domain=domain, log_dir=logs, remaps=moved),
+        # Lockstep: two real-time graphs on 2 loaded cores left a teleop frames behind (15
+        # images without a label in one CI run); lockstep answers every one, whatever the load.
         NodeProcess("hsr_sim", "sim", {"autostart": False, "horizon": 25, "seed": seed,
-                                       "image_width": 64, "image_height": 48},
+                                       "lockstep": True, "image_width": 64,
+                                       "image_height": 48},
                     domain=domain, log_dir=logs, remaps=moved),
         NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=logs,
                     remaps=moved),
