@@ -1,6 +1,11 @@
-"""Benchmark baseline: a bare raw subscriber to the head image; prints its count at exit."""
+"""Benchmark baseline: a bare raw subscriber; prints the count of all it took at exit.
+
+Subscribes to the TOPIC arguments (`python benchmarks/raw_counter.py [TOPIC ...]`), by
+default to the head image.
+"""
 
 import contextlib
+import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -17,7 +22,8 @@ def main() -> None:
         count[0] += 1
 
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)  # the recorder's depth
-    node.create_subscription(Image, "hsr/head_camera/image_raw", received, qos, raw=True)
+    for topic in sys.argv[1:] or ["hsr/head_camera/image_raw"]:
+        node.create_subscription(Image, topic, received, qos, raw=True)
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         rclpy.spin(node)
     print(f"received {count[0]}", flush=True)

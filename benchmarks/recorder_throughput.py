@@ -2,11 +2,18 @@
 
 A source process publishes 640x480 rgb8 images (each with its hsr/episode status, as the
 sim does). The recorder (`ros2 run dart_teleop recorder`, mcap) and a bare raw subscriber
-(another process, same QoS depth) receive the same stream. Reported: frames the recorder
-wrote per second versus frames the bare subscriber received per second with the source as
-fast as possible (target ratio >= 0.5), and the recorder's drops with the source at 30 Hz
-for a minute (target 0); exit 1 when a target is missed. `--json PATH` writes the rows for
-benchmarks/run_all.py (bench_result.py).
+(another process, same QoS depth) receive the stream. Reported:
+
+- frames the recorder wrote per second versus frames the bare subscriber received per second,
+  both listening at once, with the source as fast as possible (target ratio >= 0.8);
+- the highest rate each sustains alone with zero drops, of `--rates` (5 s each; informational:
+  the "keeps up" comparison of issue 12);
+- the recorder's drops in a 3-camera session at 30 Hz for a minute (the head camera and two
+  more, recorded with `cameras:=[...]`: 90 VGA frames/s, 83 MB/s; target 0).
+
+Exit 1 when a target is missed. `--json PATH` writes the rows for benchmarks/run_all.py
+(bench_result.py). The 2 cores are shared by all the processes: the source as fast as
+possible takes one (1,500-2,400 frames/s published), and the readers share the rest.
 
     source launch_scripts/env.sh && python benchmarks/recorder_throughput.py [--seconds 60]
 """
@@ -21,79 +28,105 @@ import time
 from pathlib import Path
 
 from bench_result import add_json_argument, finish, row
+from image_source import camera_topics
 
 from dart_bringup.launch import NodeProcess, Process, free_domain, graph_env
 
 HERE = Path(__file__).resolve().parent
+TARGET = 0.8
 
 
-def run(rate: float, seconds: float, data_dir: Path, name: str) -> tuple[int, int, int, float]:
-    """(published, received by the bare subscriber, written by the recorder, seconds)."""
+def run(rate: float, seconds: float, data_dir: Path, name: str, cameras: int = 1,
+        readers=("recorder", "bare")) -> dict:  # fmt: skip
+    """{"published", "bare", "recorder"}: images published, received by the bare subscriber
+    and written by the recorder (those of `readers` that ran), all cameras together."""
+    topics = camera_topics(cameras)
+    extra = [t.rsplit("/", 1)[0] for t in topics[1:]]
+    found = {}
     with free_domain() as domain:
-        recorder = NodeProcess(
-            "dart_teleop",
-            "recorder",
-            {"data_dir": str(data_dir), "session": name},
-            domain=domain,
-        )
-        bare = Process(
-            [sys.executable, str(HERE / "raw_counter.py")],
-            name="raw_counter",
-            domain=domain,
-            log_dir=data_dir,
-        )
+        running = {}
+        if "recorder" in readers:
+            params = {"data_dir": str(data_dir), "session": name}
+            running["recorder"] = NodeProcess(
+                "dart_teleop", "recorder", {**params, **({"cameras": extra} if extra else {})},
+                domain=domain)  # fmt: skip
+        if "bare" in readers:
+            running["bare"] = Process(
+                [sys.executable, str(HERE / "raw_counter.py"), *topics],
+                name=f"raw_counter_{name}", domain=domain, log_dir=data_dir)  # fmt: skip
         try:
-            source = subprocess.run(
-                [
-                    sys.executable,
-                    str(HERE / "image_source.py"),
-                    "--rate",
-                    str(rate),
-                    "--seconds",
-                    str(seconds),
-                ],
-                capture_output=True,
-                text=True,
-                env={**os.environ, **graph_env(domain)},
-                check=True,
-            )
-            published = int(source.stdout.split()[-1])
+            command = [sys.executable, str(HERE / "image_source.py"), "--rate", str(rate),
+                       "--seconds", str(seconds), "--cameras", str(cameras),
+                       "--subscribers", str(len(readers))]  # fmt: skip
+            source = subprocess.run(command, capture_output=True, text=True, check=True,
+                                    env={**os.environ, **graph_env(domain)})  # fmt: skip
+            found["published"] = int(source.stdout.split()[-1])
         finally:
-            recorder.stop()
-            bare.stop()
-    received = int(bare.log().split("received")[-1])
-    manifest = json.loads((data_dir / name / "manifest.json").read_text())
-    written = sum(e["counts"].get("/hsr/head_camera/image_raw", 0) for e in manifest["episodes"])
-    return published, received, written, seconds
+            for process in running.values():
+                process.stop()
+    if "bare" in readers:
+        found["bare"] = int(running["bare"].log().split("received")[-1])
+    if "recorder" in readers:
+        manifest = json.loads((data_dir / name / "manifest.json").read_text())
+        found["recorder"] = sum(e["counts"].get(f"/{t}", 0)
+                                for e in manifest["episodes"] for t in topics)  # fmt: skip
+    return found
+
+
+def sustained(reader: str, rates, data_dir: Path) -> float:
+    """The highest of `rates` (ascending) at which `reader` alone loses nothing in 5 s; 0 if
+    none. Stops at the first rate with a loss."""
+    best = 0.0
+    for rate in rates:
+        got = run(rate, 5.0, data_dir, f"{reader}_{rate:g}", readers=(reader,))
+        print(f"  {reader} alone at {rate:g} Hz: {got['published']} published, {got[reader]} "
+              "taken", flush=True)  # fmt: skip
+        if got[reader] < got["published"]:
+            break
+        best = rate
+    return best
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fast-seconds", type=float, default=10.0)
     parser.add_argument("--seconds", type=float, default=60.0, help="length of the 30 Hz run")
+    parser.add_argument("--cameras", type=int, default=3, help="cameras in the 30 Hz run")
+    parser.add_argument("--rates", type=float, nargs="*", default=[150, 250, 350, 500, 700, 900],
+                        help="rates (Hz) tried alone for zero drops; none: skip")  # fmt: skip
     add_json_argument(parser)
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="dart-bench-") as tmp:
-        pub, bare, written, secs = run(0.0, args.fast_seconds, Path(tmp), "fast")
+        got = run(0.0, args.fast_seconds, Path(tmp), "fast")
+        secs, bare, written = args.fast_seconds, got["bare"], got["recorder"]
         ratio = written / max(bare, 1)
         rows = [row("recorder frames written, VGA as fast as possible (vs bare subscriber)",
-                    written / secs, bare / secs, unit="frames/s", target=0.5, op=">=")]  # fmt: skip
-        print(
-            f"as fast as possible, {secs:g} s: published {pub / secs:.1f} fps, bare subscriber "
-            f"received {bare / secs:.1f} fps, recorder wrote {written / secs:.1f} fps"
-        )
-        verdict = "met" if ratio >= 0.5 else "NOT met"
-        print(f"ratio recorder/bare: {ratio:.3f} (target >= 0.5: {verdict})")
+                    written / secs, bare / secs, unit="frames/s", target=TARGET,
+                    op=">=")]  # fmt: skip
+        print(f"as fast as possible, {secs:g} s: published {got['published'] / secs:.1f} fps, "
+              f"bare subscriber received {bare / secs:.1f} fps, recorder wrote "
+              f"{written / secs:.1f} fps")  # fmt: skip
+        verdict = "met" if ratio >= TARGET else "NOT met"
+        print(f"ratio recorder/bare: {ratio:.3f} (target >= {TARGET}: {verdict})")
+        if args.rates:
+            rates = sorted(args.rates)
+            alone = {r: sustained(r, rates, Path(tmp)) for r in ("recorder", "bare")}
+            top = "" if alone["bare"] < rates[-1] else f" (at least: {rates[-1]:g} Hz was the top)"
+            print(f"zero-drop rate alone: recorder {alone['recorder']:g} Hz, bare "
+                  f"{alone['bare']:g} Hz{top}")  # fmt: skip
+            rows.append(row("recorder highest zero-drop VGA rate alone (vs bare subscriber)",
+                            alone["recorder"], alone["bare"], unit="Hz"))  # fmt: skip
         t0 = time.monotonic()
-        pub, bare, written, secs = run(30.0, args.seconds, Path(tmp), "steady")
+        got = run(30.0, args.seconds, Path(tmp), "steady", args.cameras)
+        pub, bare, written = got["published"], got["bare"], got["recorder"]
         drops = pub - written
-        rows.append(row(f"recorder drops, VGA at 30 Hz for {secs:g} s (vs bare subscriber)",
-                        drops, pub - bare, unit="frames", target=0, on="measured"))  # fmt: skip
-        print(
-            f"30 Hz for {secs:g} s: published {pub}, bare received {bare}, recorder wrote "
-            f"{written}: {drops} dropped (target 0: {'met' if drops == 0 else 'NOT met'}); "
-            f"{time.monotonic() - t0:.0f} s wall"
-        )
+        rows.append(row(f"recorder drops, {args.cameras} VGA cameras at 30 Hz for "
+                        f"{args.seconds:g} s (vs bare subscriber)", drops, pub - bare,
+                        unit="frames", target=0, on="measured"))  # fmt: skip
+        print(f"{args.cameras} cameras at 30 Hz for {args.seconds:g} s: published {pub}, bare "
+              f"received {bare}, recorder wrote {written}: {drops} dropped (target 0: "
+              f"{'met' if drops == 0 else 'NOT met'}); "
+              f"{time.monotonic() - t0:.0f} s wall")  # fmt: skip
     return finish(args, rows)
 
 

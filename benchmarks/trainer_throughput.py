@@ -5,7 +5,7 @@ synthetic 128x128 images downsampled to 64x64. The bare loop gets the training i
 preloaded onto the device and does nothing but shuffled gather + step; `fit` is timed whole:
 its own preloading, the split, validation once per epoch and early-stopping bookkeeping
 (patience off so both run every epoch). Runs alternate (bare, fit, bare, fit, ...) so both see
-the same machine load; the best of each is compared. Target: fit / bare >= 0.8; exit 1 when
+the same machine load; the best of each is compared. Target: fit / bare >= 0.9; exit 1 when
 missed. `--json PATH` writes the rows for benchmarks/run_all.py (bench_result.py).
 
     source launch_scripts/env.sh && python benchmarks/trainer_throughput.py [--device cuda]
@@ -23,7 +23,7 @@ from bench_result import add_json_argument, finish, row
 from dart_trainer.policy_net import PolicyConfig, PolicyNet
 from dart_trainer.training import TrainConfig, fit, preload, split_episodes
 
-TARGET = 0.8
+TARGET = 0.9  # issue 12
 
 
 def synthetic(n: int, size: int, episodes: int, seed: int = 0):
@@ -95,11 +95,14 @@ def main(argv=None) -> int:
     bare_loop(x[:512], y[:512], policy_config, warm)
     fit(images[:640], labels[:640], ids[:640], warm, policy_config)
 
-    bare, fitted = [], []
+    bare, fitted, steps = [], [], []
     for _ in range(args.repeats):
         bare.append(bare_loop(x, y, policy_config, config))
         _, report = fit(images, labels, ids, config, policy_config)
         fitted.append(report.samples_per_s)
+        # The same fit without its preload and validation: its training steps alone.
+        train_s = report.wall_s - report.preload_s - report.val_s
+        steps.append(report.n_train_samples * report.epochs_run / train_s)
     ratio = max(fitted) / max(bare)
     print(
         f"device {args.device}, torch threads {torch.get_num_threads()}, {args.images} images "
@@ -110,13 +113,18 @@ def main(argv=None) -> int:
     print(f"fit        samples/s: best {max(fitted):8.1f}  runs {[round(v) for v in fitted]}")
     print(
         f"(fit includes its preload {report.preload_s:.2f} s and validation of "
-        f"{report.n_val_samples} samples per epoch)"
+        f"{report.n_val_samples} samples per epoch, {report.val_s:.2f} s in all, of "
+        f"{report.wall_s:.2f} s)"
     )
+    print(f"fit's steps samples/s: best {max(steps):8.1f}  runs {[round(v) for v in steps]}  "
+          f"(without preload and validation: {max(steps) / max(bare):.3f} of bare)")  # fmt: skip
     ok = ratio >= TARGET
     print(f"ratio fit/bare: {ratio:.3f}  (target >= {TARGET}: {'met' if ok else 'NOT met'})")
     figure = f"fit() training samples/s, {args.device} (vs bare torch loop)"
+    steps_figure = f"fit() training steps alone, {args.device} (vs bare torch loop)"
     return finish(args, [row(figure, max(fitted), max(bare), unit="samples/s", target=TARGET,
-                             op=">=")])  # fmt: skip
+                             op=">="),
+                         row(steps_figure, max(steps), max(bare), unit="samples/s")])  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -18,5 +18,8 @@ fi
 # shellcheck disable=SC1090
 . "$_dart_root/ros2_ws/install/setup.$_dart_shell"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
+# The graph's Fast DDS profile (a 32 MiB shared-memory segment: camera images fit; see the
+# file), unless you have your own.
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$_dart_root/src/dart_interface/dart_interface/fastdds.xml}"
 export DART_TELEOP_ROOT="$_dart_root"
 unset _dart_root _dart_shell

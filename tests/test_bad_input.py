@@ -154,6 +154,14 @@ START_UP = {
                                                   {"session": "../escape"}, SESSION_ERROR),
     "recorder session with a slash": (("dart_teleop", "recorder"), {"session": "a/b"},
                                       SESSION_ERROR),
+    "recorder camera that is not a topic namespace": (("dart_teleop", "recorder"),
+                                                      {"cameras": ["hand camera"]},
+                                                      "cameras: 'hand camera' is not a camera "
+                                                      "namespace"),
+    "recorder camera named twice": (("dart_teleop", "recorder"),
+                                    {"cameras": ["hsr/head_camera"]},
+                                    "cameras: ['hsr/head_camera'] names a camera twice (the head "
+                                    "camera, hsr/head_camera, is always recorded)"),
     "a parameter without a value": (("dart_teleop", "injector"), ["--ros-args", "-p", "beta:="],
                                     "injector: invalid ROS arguments: failed to initialize rcl: "
                                     "Couldn't parse parameter override rule: '-p beta:='"),

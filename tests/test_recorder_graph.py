@@ -290,6 +290,42 @@ def test_sigterm_closes_the_open_bag_cleanly(domain, ros_context, tmp_path):
     assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 1
 
 
+def test_more_cameras_are_recorded_beside_the_head_camera(domain, ros_context, tmp_path):
+    """`cameras:=[hsr/hand_camera]`: a second camera (here the test relays the sim's head
+    image, flipped, with the observation's stamp, as a sim with two cameras publishes them)
+    is recorded into the same episode bags, one image per observation, and counted."""
+    data = tmp_path / "data"
+    params = {"data_dir": str(data), "session": "s", "cameras": ["hsr/hand_camera"]}
+    nodes = recording_graph(params, {"seed": 81}, domain=domain, log_dir=tmp_path)
+    probe = SimProbe(ros_context)
+    hand = probe.node.create_publisher(Image, "hsr/hand_camera/image_raw", qos.LOCKSTEP_QOS)
+
+    def relay(msg: Image) -> None:
+        rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
+        msg.data = rows[::-1].tobytes()
+        hand.publish(msg)
+
+    probe.node.create_subscription(Image, names.IMAGE, relay, qos.LOCKSTEP_QOS)
+    try:
+        drive = probe.drive_recording()
+        probe.wait_recorder(topics=(names.IMAGE, names.EPISODE, "hsr/hand_camera/image_raw"))
+        probe.reset()
+        probe.feed_labels(drive, steps=6)
+        probe.spin_for(0.5)  # the last observation's relayed image reaches the recorder
+    finally:
+        probe.destroy()
+        codes = [node.stop() for node in nodes]
+    assert codes == [0, 0, 0], [n.log() for n in nodes]
+    (entry,) = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
+    bag = read_episode(data / "s" / "episode_0000")
+    head, hand_images = bag["/hsr/head_camera/image_raw"], bag["/hsr/hand_camera/image_raw"]
+    assert len(head) >= 7 and [stamp(m) for m in hand_images] == [stamp(m) for m in head]
+    for a, b in zip(head, hand_images, strict=True):
+        rows = np.asarray(a.data).reshape(a.height, a.step)
+        assert np.array_equal(np.asarray(b.data).reshape(b.height, b.step), rows[::-1])
+    assert entry["counts"]["/hsr/hand_camera/image_raw"] == len(head)
+
+
 def test_recorder_status_counts_the_publishers_it_is_matched_with(domain, ros_context, tmp_path):
     from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import TwistStamped

@@ -68,6 +68,11 @@ def two_hosts():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
 
 
+# Host B as a machine of its own: no shared memory. Without the graph's Fast DDS profile
+# (launch_scripts/env.sh), whose transports would win over FASTDDS_BUILTIN_TRANSPORTS.
+UDP_ONLY = "env -u FASTRTPS_DEFAULT_PROFILES_FILE FASTDDS_BUILTIN_TRANSPORTS=UDPv4"
+
+
 def bytes_received(ns: str, dev: str) -> int:
     (link,) = json.loads(_ip("-n", ns, "-j", "-s", "link", "show", dev))
     return link["stats64"]["rx"]["bytes"]
@@ -79,7 +84,7 @@ def netns_inode(path: str) -> int:
 
 def test_a_dart_round_with_the_trainer_on_another_host(tmp_path, two_hosts, monkeypatch):
     hosts = two_hosts
-    prefix = f"trainer=env FASTDDS_BUILTIN_TRANSPORTS=UDPv4 ip netns exec {hosts.b}"
+    prefix = f"trainer={UDP_ONLY} ip netns exec {hosts.b}"
     command = ["ip", "netns", "exec", hosts.a, sys.executable, "-m", "dart_bringup.session",
                "--data-dir", str(tmp_path / "data"), "--session", "s", "--no-console",
                "--source", "simulated", "--mode", "dart3", "--lockstep", "--train-after", "3",
@@ -135,8 +140,7 @@ def test_a_dart_round_with_the_trainer_on_another_host(tmp_path, two_hosts, monk
     host_a = netns_inode(f"/var/run/netns/{hosts.a}")
     assert seen["trainer"] == host_b, (seen, host_a, host_b)
     assert {seen[n] for n in ("sim", "injector", "teleop", "recorder")} == {host_a}, seen
-    assert f"trainer runs under: env FASTDDS_BUILTIN_TRANSPORTS=UDPv4 ip netns exec {hosts.b}" \
-        in output  # fmt: skip
+    assert f"trainer runs under: {UDP_ONLY} ip netns exec {hosts.b}" in output
     assert "Sigma of round 1 published" in output, output
     assert bytes_received(hosts.a, hosts.dev_a) > before  # B's traffic came over the link
     records = read_manifest(tmp_path / "data" / "s").episodes

@@ -18,12 +18,14 @@ from pathlib import Path
 
 from rosbags.highlevel import AnyReader
 from rosbags.interfaces import Qos
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2.storage_mcap import McapWriter, get_qos
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Reader
 from rosbags.typesys import Stores, get_typestore
 
 from dart_interface import names
+
+from .mcap_chunks import EpisodeWriter
 
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
@@ -66,7 +68,7 @@ class EpisodeBag:
             raise ValueError(f"storage must be one of {sorted(STORAGES)}; got {storage!r}")
         self.path = Path(path)
         self.storage = storage
-        self.writer = Writer(self.path, version=9, storage_plugin=STORAGES[storage])
+        self.writer = EpisodeWriter(self.path, version=9, storage_plugin=STORAGES[storage])
         self.writer.open()  # refuses an existing path
         self.flush_period = flush_period
         self.connections = {}

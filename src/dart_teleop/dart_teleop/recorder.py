@@ -6,6 +6,8 @@ message goes to is dart_teleop.router's job (by header stamp, so cross-topic arr
 does not matter); this node feeds it and is its sink. The Sigma in force is written at the
 start of every bag. See dart_teleop.session for the layout and the manifest, and
 dart_teleop.bag for crash safety (`recorder --repair SESSION_DIR` after a SIGKILL).
+`cameras:=[hsr/hand_camera, ...]` records more cameras (each one's image_raw and camera_info)
+beside the head camera, into the same bags.
 
   pub dart/recorder/status  (DiagnosticStatus, latched) publishers matched per recorded topic
                                         (key: the topic, value: the count), on every change
@@ -30,7 +32,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.srv import GetParameters
 from rclpy.node import Node
-from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosbags.interfaces import Qos
@@ -40,7 +42,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from dart_interface import names
 from dart_interface.manifest import LOADABLE, EpisodeRecord, ManifestError
-from dart_interface.node_main import run_node
+from dart_interface.node_main import RCLError, run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.qos import LATCHED_QOS
 from dart_interface.status import EpisodeStatus, RecorderStatus
@@ -63,6 +65,9 @@ PARAMS = (
               low=0.0, high=10.0),
     ParamSpec("resume", False, "continue an existing session: repair it, then append episodes",
               read_only=True),
+    ParamSpec("cameras", Parameter.Type.STRING_ARRAY, "more cameras to record beside the head "
+              "camera: their namespaces (hsr/hand_camera), each one's image_raw and "
+              "camera_info", read_only=True),
 )  # fmt: skip
 # Subscriptions deep enough to ride out a slow disk.
 DEEP = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -86,6 +91,29 @@ STATUS_PERIOD = 0.1  # s between checks of the matched publishers
 SESSION_NAME = re.compile(r"[A-Za-z0-9._-]+")  # one directory name, nothing that climbs out
 
 
+def camera_topics(cameras, resolve) -> dict:
+    """TOPICS-style entries for the `cameras` parameter: each namespace's image and info;
+    ValueError naming the parameter for a name `resolve` (the node's) cannot resolve."""
+    head = names.IMAGE.rsplit("/", 1)[0]
+    if len(set(cameras)) != len(cameras) or head in cameras:
+        raise ValueError(f"cameras: {list(cameras)} names a camera twice (the head camera, "
+                         f"{head}, is always recorded); expected distinct other "
+                         "cameras")  # fmt: skip
+    topics = {}
+    for camera in cameras:
+        if not camera or camera.endswith("/"):
+            raise ValueError(f"cameras: {camera!r} is not a camera namespace; expected "
+                             "a name such as hsr/hand_camera")  # fmt: skip
+        try:
+            resolve(f"{camera}/image_raw")
+        except RCLError as err:
+            raise ValueError(f"cameras: {camera!r} is not a camera namespace ({err}); expected "
+                             "a name such as hsr/hand_camera") from err  # fmt: skip
+        topics[f"{camera}/image_raw"] = TOPICS[names.IMAGE]
+        topics[f"{camera}/camera_info"] = TOPICS[names.CAMERA_INFO]
+    return topics
+
+
 class Recorder(Node):
     """Feeds the episode router, and is its sink: the bags of one session directory."""
 
@@ -95,6 +123,7 @@ class Recorder(Node):
         p = declare_parameters(self, PARAMS)
         self.storage, self.flush_period = p["storage"], p["flush_period"]
         self.min_free = p["min_free_mb"] * 2**20
+        cameras = camera_topics(p["cameras"], self.resolve_topic_name)  # before any directory
         name = check_session_name(p["session"]) or time.strftime("session_%Y%m%d_%H%M%S")
         root = Path(p["data_dir"]).expanduser().resolve() / name
         check_data_dir(root.parent)
@@ -111,7 +140,7 @@ class Recorder(Node):
         self.names = {}  # relative -> resolved topic
         self.kinds = {}  # resolved topic -> (ROS type name, subscription QoS)
         self.subscriptions_by_topic = {}
-        for topic, (cls, msgtype, qos) in TOPICS.items():
+        for topic, (cls, msgtype, qos) in {**TOPICS, **cameras}.items():
             sub = self.create_subscription(
                 cls, topic, lambda data, t=topic: self.message_callback(t, data), qos, raw=True
             )

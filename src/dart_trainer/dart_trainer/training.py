@@ -140,6 +140,7 @@ class TrainReport:
     samples_per_s: float = 0.0  # training samples (x epochs run) per second of the whole fit
     wall_s: float = 0.0  # the whole fit: preloading, training, validation
     preload_s: float = 0.0  # of which preprocessing the images
+    val_s: float = 0.0  # and validating, every epoch
     device: str = "cpu"
 
     @property
@@ -453,8 +454,10 @@ def fit(
                 progress.set_postfix(train=f"{report.train_loss[-1]:.3g}")
                 continue
             model.eval()
+            val_start = time.perf_counter()
             val_total = _squared_error(model, x_val, y_val, config.eval_batch_size, p_val)
             report.val_loss.append(float(val_total) / y_val.numel())
+            report.val_s += time.perf_counter() - val_start
             progress.set_postfix(
                 train=f"{report.train_loss[-1]:.3g}", val=f"{report.val_loss[-1]:.3g}"
             )
