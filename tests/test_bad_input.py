@@ -15,6 +15,7 @@ import os
 import re
 import shutil
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -629,3 +630,55 @@ def test_a_camera_info_that_does_not_match_its_image_is_named_and_the_images_sti
                         "--heldout-fraction", "0.34", "--val-fraction", "0"], tmp_path)  # fmt: skip
     assert code == 0, output
     assert f"train: warning: {root}/episode_0001: " in output and expected[1] in output, output
+
+
+def test_the_recorder_names_a_camera_info_that_does_not_match_its_images_as_they_come(
+    tmp_path, domain, ros_context
+):
+    """Live, over DDS: the recorder logs the mismatch (field and expected value) and still
+    records both; a matching pair afterwards says nothing more."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import CameraInfo
+
+    from dart_interface.qos import LATCHED_QOS, LOCKSTEP_QOS
+    from dart_interface.status import EpisodeStatus
+
+    data = tmp_path / "data"
+    recorder = NodeProcess("dart_teleop", "recorder", {"data_dir": str(data), "session": "s"},
+                           domain=domain, log_dir=tmp_path)  # fmt: skip
+    node = rclpy.create_node("camera_source", context=ros_context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    status = node.create_publisher(DiagnosticStatus, "hsr/episode", LATCHED_QOS)
+    image = node.create_publisher(Image, "hsr/head_camera/image_raw", LOCKSTEP_QOS)
+    info = node.create_publisher(CameraInfo, "hsr/head_camera/camera_info", LOCKSTEP_QOS)
+    try:
+        deadline = time.monotonic() + 30
+        while min(p.get_subscription_count() for p in (status, image, info)) < 1:
+            assert time.monotonic() < deadline, recorder.log()
+            executor.spin_once(timeout_sec=0.1)
+        for k, (height, width) in enumerate([(480, 640), (480, 640), (4, 6)]):
+            ns = 10**9 + k * 10**8
+            stamp = divmod(ns, 10**9)
+            msg = Image(height=4, width=6, encoding="rgb8", step=18, data=bytes(72))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+            image.publish(msg)
+            cam = CameraInfo(height=height, width=width)
+            cam.header.stamp.sec, cam.header.stamp.nanosec = stamp
+            info.publish(cam)
+            status.publish(EpisodeStatus(episode=0, stamp=ns, start_stamp=10**9, step=k).to_msg())
+            executor.spin_once(timeout_sec=0.2)
+        line = "hsr/head_camera/camera_info at stamp 1000000000 has width 640, height 480; " \
+               "expected the image's width 6, height 4 (both recorded)"  # fmt: skip
+        deadline = time.monotonic() + 20
+        while line not in recorder.log():
+            assert time.monotonic() < deadline, recorder.log()
+            time.sleep(0.2)
+    finally:
+        node.destroy_node()
+        assert recorder.stop() == 0, recorder.log()
+    assert recorder.log().count("expected the image's width") == 1, recorder.log()
+    (entry,) = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
+    counts = entry["counts"]
+    assert counts["/hsr/head_camera/image_raw"] == counts["/hsr/head_camera/camera_info"] == 3

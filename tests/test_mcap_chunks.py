@@ -63,3 +63,21 @@ def test_an_episode_bag_reads_back_with_rosbags(tmp_path):
     with AnyReader([tmp_path / "ep"], default_typestore=TYPESTORE) as reader:
         back = [(c.topic, t, bytes(d)) for c, t, d in reader.messages()]
     assert back == [(topic, stamp, bytes(data)) for topic, _, stamp, data in written]
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "abc", "head_camera", "0123456"])
+def test_image_size_reads_height_and_width_behind_any_frame_id(frame_id):
+    """dart_teleop.cdr.image_size, which the recorder's live camera_info check uses, on
+    rclpy's own serialization (every alignment of the header's string)."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from dart_teleop.cdr import image_size
+
+    image, info = Image(height=4, width=6), CameraInfo(height=480, width=640)
+    image.header.frame_id = info.header.frame_id = frame_id
+    assert image_size(serialize_message(image)) == (4, 6)
+    data = serialize_message(info)
+    assert image_size(data) == (480, 640)
+    with pytest.raises(ValueError, match="before its height and width"):
+        image_size(data[: 20 + len(frame_id)])

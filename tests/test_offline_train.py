@@ -306,3 +306,54 @@ def test_trainer_status_tells_a_failed_round_from_a_done_one(
         probe.destroy()
         code = trainer.stop()
     assert code == 0, trainer.log()
+
+
+def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_crash(
+    session, tmp_path, domain, ros_context
+):
+    """train_after [3]: two episodes end, the trainer is SIGKILLed and started again; the
+    latched status of episode 1 comes again (not counted twice) and episode 2's end is the
+    third: round 1 starts. (Before, the count started again at 0: no round.)"""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from dart_bringup.launch import NodeProcess
+    from dart_bringup.probe import GraphProbe
+    from dart_interface.qos import LATCHED_QOS
+    from dart_interface.status import EpisodeStatus, TrainerStatus
+
+    params = {"sessions": [str(session)], "out_dir": str(tmp_path / "runs"),
+              "heldout_fraction": 0.25, "epochs": 1, "train_after": [3]}  # fmt: skip
+    trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain, log_dir=tmp_path)
+    probe = GraphProbe(ros_context, "trainer_probe")
+    seen = []
+    probe.subscribe(DiagnosticStatus, "dart/trainer/status",
+                    lambda m: seen.append(TrainerStatus.from_msg(m)), LATCHED_QOS)  # fmt: skip
+    episodes = probe.node.create_publisher(DiagnosticStatus, "hsr/episode", LATCHED_QOS)
+    ended = tmp_path / "runs" / "episodes_ended.json"
+
+    def kept(path):
+        return json.loads(path.read_text())["ended"] if path.exists() else []
+
+    try:
+        assert probe.spin_until(lambda: seen and episodes.get_subscription_count(), 30)
+        for episode in (0, 1):
+            episodes.publish(EpisodeStatus(episode, 5 + episode, episode, done=True).to_msg())
+            assert probe.spin_until(lambda e=episode: kept(ended)[-1:] == [e], 20), trainer.log()
+        trainer.process.kill()
+        trainer.process.wait(30)
+        seen.clear()
+        trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain,
+                              log_dir=tmp_path, append=True)  # fmt: skip
+        assert probe.spin_until(lambda: "2 episodes had ended" in trainer.log(), 30), trainer.log()
+        assert probe.spin_until(lambda: episodes.get_subscription_count(), 30)
+        probe.spin_for(1.0)  # the latched episode 1 reaches it again
+        assert not [s for s in seen if s.round >= 1], seen
+        episodes.publish(EpisodeStatus(2, 7, 2, done=True).to_msg())
+        assert probe.spin_until(lambda: any(s.round == 1 for s in seen), 30), trainer.log()
+        assert probe.spin_until(lambda: "3 episodes ended: round 1 started" in trainer.log(), 30)
+        assert probe.spin_until(lambda: seen[-1].state in ("done", "failed"), 240)
+    finally:
+        probe.destroy()
+        code = trainer.stop()
+    assert code == 0, trainer.log()
+    assert json.loads(ended.read_text()) == {"ended": [0, 1, 2]}

@@ -1,6 +1,7 @@
 """What the bag layer needs to know of serialized messages and QoS, without deserialising.
 
 - `header_stamp(data)`: the std_msgs/Header stamp (ns) at the start of a CDR message;
+- `image_size(data)`: (height, width) of a sensor_msgs/Image or CameraInfo;
 - `bag_qos(profile)`: an rclpy QoSProfile as the rosbags Qos a bag records;
 - `qos_from_bag(offered)`: the recorded publishers' Qos list as one publisher's QoSProfile.
 """
@@ -17,7 +18,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-__all__ = ["bag_qos", "header_stamp", "qos_from_bag"]
+__all__ = ["bag_qos", "header_stamp", "image_size", "qos_from_bag"]
 
 INT32_MAX, UINT32_MAX = 2**31 - 1, 2**32 - 1
 
@@ -33,6 +34,23 @@ def header_stamp(data: bytes) -> int:
     little = data[1] == 1
     sec, nsec = struct.unpack_from("<iI" if little else ">iI", data, 4)
     return sec * 1_000_000_000 + nsec
+
+
+def image_size(data: bytes) -> tuple[int, int]:
+    """(height, width) of a serialized sensor_msgs/Image or CameraInfo: both start with a
+    std_msgs/Header (stamp, then frame_id as uint32 length and its bytes with the NUL), then
+    uint32 height and width, 4-byte aligned from the end of the encapsulation header.
+    ValueError when the bytes end before them."""
+    if len(data) < 16:
+        raise ValueError(f"an image message has at least 16 bytes; got {len(data)}")
+    order = "<" if data[1] == 1 else ">"
+    (length,) = struct.unpack_from(order + "I", data, 12)
+    offset = 16 + length
+    offset += -(offset - 4) % 4  # CDR aligns from after the 4-byte encapsulation header
+    if offset + 8 > len(data):
+        raise ValueError(f"an image message ends at byte {len(data)}, before its height and "
+                         f"width at {offset}")  # fmt: skip
+    return struct.unpack_from(order + "II", data, offset)
 
 
 def _qos_time(duration) -> QosTime:

@@ -48,7 +48,7 @@ from dart_interface.qos import LATCHED_QOS
 from dart_interface.status import EpisodeStatus, RecorderStatus
 from dart_interface.throttle import Throttle
 from dart_teleop.bag import STORAGES, EpisodeBag, summarize
-from dart_teleop.cdr import bag_qos, header_stamp
+from dart_teleop.cdr import bag_qos, header_stamp, image_size
 from dart_teleop.router import ROLES, EpisodeRouter, Topics
 from dart_teleop.session import Session, check_data_dir, repair_session
 
@@ -138,6 +138,14 @@ class Recorder(Node):
         self.qos = {}  # resolved topic -> offered QoS list, looked up once
         self.mode, self.sigma_param = "unknown", None  # the injector's, when it answers
         self.names = {}  # relative -> resolved topic
+        # Each camera's image topic <-> its camera_info topic (relative), and the latest
+        # (height, width) heard on each: a camera_info that does not describe its images is
+        # logged as it comes (both are still recorded; the dataset names it again).
+        self.camera_partner = {}
+        for image in [names.IMAGE, *(t for t in cameras if t.endswith("/image_raw"))]:
+            info = image.rsplit("/", 1)[0] + "/camera_info"
+            self.camera_partner.update({image: info, info: image})
+        self.camera_size = {}
         self.kinds = {}  # resolved topic -> (ROS type name, subscription QoS)
         self.subscriptions_by_topic = {}
         for topic, (cls, msgtype, qos) in {**TOPICS, **cameras}.items():
@@ -218,7 +226,29 @@ class Recorder(Node):
                 if line := self.errors.line(f"{self.names[topic]}: {err}"):
                     self.get_logger().error(line)
                 return
+            if topic in self.camera_partner:
+                self._check_camera_info(topic, stamp, data)
             self.router.message(self.names[topic], stamp, data)
+
+    def _check_camera_info(self, topic: str, stamp: int, data: bytes) -> None:
+        try:
+            size = self.camera_size[topic] = image_size(data)
+        except ValueError as err:
+            self.camera_size.pop(topic, None)
+            if line := self.errors.line(f"{self.names[topic]}: {err}"):
+                self.get_logger().error(line)
+            return
+        other = self.camera_size.get(self.camera_partner[topic])
+        if other is None or other == size:
+            return
+        info, image = (size, other) if topic.endswith("/camera_info") else (other, size)
+        info_topic = topic if topic.endswith("/camera_info") else self.camera_partner[topic]
+        line = self.errors.line(
+            f"{self.names[info_topic]} at stamp {stamp} has width {info[1]}, height {info[0]}; "
+            f"expected the image's width {image[1]}, height {image[0]} (both recorded)"
+        )
+        if line:
+            self.get_logger().error(line)
 
     def episode_callback(self, data: bytes) -> None:
         try:

@@ -18,10 +18,13 @@ A trainer started on an out_dir that holds rounds (one the session respawned aft
 goes on from the last: it numbers on, keeps the first round's Sigma_hat as the reference of
 a relative alpha and the Sigmas so far, and republishes the last round's Sigma, checkpoint
 and status (latched: they died with the old process), so that a node that (re)joins gets them.
-The train_after count starts again from its start.
+The train_after count goes on too: the episodes seen ended are kept in out_dir/episodes_ended.json
+(rewritten atomically at each one), so a respawned trainer neither counts an episode twice
+(the latched status of the last one comes again) nor forgets the ones before its crash.
 """
 
 import json
+import os
 import threading
 import time
 from pathlib import Path
@@ -42,6 +45,8 @@ from dart_interface.status import EpisodeStatus, TrainerStatus
 from dart_interface.throttle import Throttle
 from dart_trainer.offline import train_round
 from dart_trainer.training import TrainConfig
+
+ENDED_FILE = "episodes_ended.json"  # in out_dir: the train_after count across respawns
 
 PARAMS = (
     ParamSpec("sessions", Parameter.Type.STRING_ARRAY, "session directories to train on"),
@@ -90,6 +95,7 @@ class Trainer(Node):
         )
         self._status("idle", "no round yet")
         self._resume_rounds()
+        self._resume_ended()
         self.pending = None  # train_after: (open bags to wait for, deadline)
         self.create_timer(0.1, self.pending_callback)
         self.create_service(Trigger, names.TRAIN, self.train_callback)
@@ -126,6 +132,35 @@ class Trainer(Node):
             said += f"; republished Sigma diag {_diag(self.sigma_history[-1])}"
         self.get_logger().info(said)
 
+    def _ended_path(self) -> Path:
+        return Path(self._value("out_dir")) / ENDED_FILE
+
+    def _resume_ended(self) -> None:
+        path = self._ended_path()
+        if not path.exists():
+            return
+        try:
+            ended = json.loads(path.read_text())["ended"]
+            self.ended = {int(e) for e in ended}
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            self.get_logger().warning(f"out_dir: {path} is not a list of ended episodes ({err}); "
+                                      "the train_after count starts at 0")  # fmt: skip
+            return
+        self.get_logger().info(f"train_after: {len(self.ended)} episodes had ended before this "
+                               f"start ({path}); the count goes on from there")  # fmt: skip
+
+    def _save_ended(self) -> None:
+        path = self._ended_path()
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(path.name + ".tmp")
+            tmp.write_text(json.dumps({"ended": sorted(self.ended)}))
+            os.replace(tmp, path)
+        except OSError as err:
+            if line := self.errors.line(f"out_dir: cannot keep the train_after count in {path}: "
+                                        f"{err}; a respawn would count from 0"):  # fmt: skip
+                self.get_logger().error(line)
+
     def _value(self, name):
         try:
             value = self.get_parameter(name).value
@@ -150,6 +185,7 @@ class Trainer(Node):
         if not status.done or status.episode in self.ended:
             return
         self.ended.add(status.episode)
+        self._save_ended()
         if len(self.ended) in set(self._value("train_after")):
             # The sim says the episode ended before the recorder has closed its bag: a round
             # now would train without it. Wait for the bags open now to close.
