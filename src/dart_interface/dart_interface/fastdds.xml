@@ -10,6 +10,9 @@
   read, and the reliable resend finds the sample gone from its keep-last history. Measured with
   benchmarks/recorder_throughput.py (3 VGA cameras at 30 Hz, 60 s): with the default segment a
   bare subscriber lost 13-22 and the recorder 20-29 of 5400 images per run; with this one, 0.
+  It also ends the stall a stopped reader (Ctrl-Z on a viewer) caused: its pinned buffers
+  held up a lockstep loop answered by images for 2.6-30 s per 15 steps, now 32-35 ms
+  (benchmarks/stopped_reader.py).
   A graph split over hosts needs nothing else: across hosts the traffic goes by UDPv4 anyway.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
