@@ -54,21 +54,22 @@ def answer_images(probe, publisher, steps: int, timeout: float = 30.0) -> float:
     """Answer `steps` new images by their stamps (again every 1.5 s while none comes); the
     longest wait (s) for a new one, or `timeout` when they did not all come within it (with
     the default segment the loop can stall until the stopped reader runs again)."""
-    start = last = time.monotonic()
+    start = last_image = last_sent = time.monotonic()
     answered, worst, done = None, 0.0, 0
     while done < steps:
         if time.monotonic() - start > timeout:
             print(f"  stalled: {done} of {steps} steps in {timeout:g} s", flush=True)
             return timeout
         probe.spin_for(0.002)
-        newest = max(probe.images)
-        if newest != answered or time.monotonic() - last > 1.5:
-            if newest != answered:
-                worst, last, answered, done = max(worst, time.monotonic() - last), \
-                    time.monotonic(), newest, done + 1  # fmt: skip
-            msg = TwistStamped()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = newest
-            publisher.publish(msg)
+        newest, now = max(probe.images), time.monotonic()
+        if newest != answered:
+            worst, last_image, answered, done = max(worst, now - last_image), now, newest, done + 1
+        elif now - last_sent <= 1.5:
+            continue
+        last_sent = now
+        msg = TwistStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = newest
+        publisher.publish(msg)
     return worst
 
 

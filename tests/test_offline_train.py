@@ -270,29 +270,40 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
     assert codes == [0, 0], [n.log() for n in nodes]
 
 
-def test_trainer_status_tells_a_failed_round_from_a_done_one(
-    session, tmp_path, domain, ros_context
-):
-    """dart/trainer/status (latched): training, then done with the checkpoint, or failed with
-    the reason; and an ended episode with no train_after set trains nothing and kills nothing."""
+def trainer_watched(params, *, domain, ros_context, log_dir):
+    """A trainer node and a probe that collects its statuses (TrainerStatus, in order) and
+    publishes hsr/episode: (trainer, probe, statuses, episode publisher)."""
     from diagnostic_msgs.msg import DiagnosticStatus
-    from std_srvs.srv import Trigger
 
     from dart_bringup.launch import NodeProcess
     from dart_bringup.probe import GraphProbe
     from dart_interface.qos import LATCHED_QOS
-    from dart_interface.status import EpisodeStatus, TrainerStatus
+    from dart_interface.status import TrainerStatus
 
-    broken = tmp_path / "broken"
-    broken.mkdir()
-    params = {"sessions": [str(session), str(broken)], "out_dir": str(tmp_path / "runs"),
-              "heldout_fraction": 0.0, "epochs": 1}  # fmt: skip
-    trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain, log_dir=tmp_path)
+    trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain, log_dir=log_dir)
     probe = GraphProbe(ros_context, "trainer_probe")
     seen = []
     probe.subscribe(DiagnosticStatus, "dart/trainer/status",
                     lambda m: seen.append(TrainerStatus.from_msg(m)), LATCHED_QOS)  # fmt: skip
     episodes = probe.node.create_publisher(DiagnosticStatus, "hsr/episode", LATCHED_QOS)
+    return trainer, probe, seen, episodes
+
+
+def test_trainer_status_tells_a_failed_round_from_a_done_one(
+    session, tmp_path, domain, ros_context
+):
+    """dart/trainer/status (latched): training, then done with the checkpoint, or failed with
+    the reason; and an ended episode with no train_after set trains nothing and kills nothing."""
+    from std_srvs.srv import Trigger
+
+    from dart_interface.status import EpisodeStatus
+
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    params = {"sessions": [str(session), str(broken)], "out_dir": str(tmp_path / "runs"),
+              "heldout_fraction": 0.0, "epochs": 1}  # fmt: skip
+    watched = trainer_watched(params, domain=domain, ros_context=ros_context, log_dir=tmp_path)
+    trainer, probe, seen, episodes = watched
     try:
         assert probe.spin_until(lambda: seen, 30) and seen[-1].state == "idle"
         episodes.publish(EpisodeStatus(0, 5, 0, done=True).to_msg())
@@ -314,21 +325,13 @@ def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_
     """train_after [3]: two episodes end, the trainer is SIGKILLed and started again; the
     latched status of episode 1 comes again (not counted twice) and episode 2's end is the
     third: round 1 starts. (Before, the count started again at 0: no round.)"""
-    from diagnostic_msgs.msg import DiagnosticStatus
-
     from dart_bringup.launch import NodeProcess
-    from dart_bringup.probe import GraphProbe
-    from dart_interface.qos import LATCHED_QOS
-    from dart_interface.status import EpisodeStatus, TrainerStatus
+    from dart_interface.status import EpisodeStatus
 
     params = {"sessions": [str(session)], "out_dir": str(tmp_path / "runs"),
               "heldout_fraction": 0.25, "epochs": 1, "train_after": [3]}  # fmt: skip
-    trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain, log_dir=tmp_path)
-    probe = GraphProbe(ros_context, "trainer_probe")
-    seen = []
-    probe.subscribe(DiagnosticStatus, "dart/trainer/status",
-                    lambda m: seen.append(TrainerStatus.from_msg(m)), LATCHED_QOS)  # fmt: skip
-    episodes = probe.node.create_publisher(DiagnosticStatus, "hsr/episode", LATCHED_QOS)
+    watched = trainer_watched(params, domain=domain, ros_context=ros_context, log_dir=tmp_path)
+    trainer, probe, seen, episodes = watched
     ended = tmp_path / "runs" / "episodes_ended.json"
 
     def kept(path):
@@ -357,3 +360,23 @@ def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_
         code = trainer.stop()
     assert code == 0, trainer.log()
     assert json.loads(ended.read_text()) == {"ended": [0, 1, 2]}
+
+
+def test_a_train_after_count_file_that_is_not_one_is_named_and_the_count_starts_at_0(
+    session, tmp_path, domain, ros_context
+):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / "episodes_ended.json").write_text("not json")
+    params = {"sessions": [str(session)], "out_dir": str(runs), "train_after": [3]}
+    trainer, probe, seen, _ = trainer_watched(params, domain=domain, ros_context=ros_context,
+                                              log_dir=tmp_path)  # fmt: skip
+    try:
+        expected = f"out_dir: {runs / 'episodes_ended.json'} is not a list of ended episodes ("
+        assert probe.spin_until(lambda: expected in trainer.log(), 30), trainer.log()
+        assert "the train_after count starts at 0" in trainer.log()
+        assert probe.spin_until(lambda: seen, 30) and seen[-1].state == "idle"
+    finally:
+        probe.destroy()
+        code = trainer.stop()
+    assert code == 0, trainer.log()

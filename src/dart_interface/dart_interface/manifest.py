@@ -10,10 +10,11 @@ repair turns `recording` into `repaired` (or `incomplete` when nothing was reada
 """
 
 import json
-import os
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
+
+from dart_interface.files import write_json_atomically
 
 MANIFEST = "manifest.json"
 STATUSES = ("recording", "complete", "repaired", "incomplete", "discarded")
@@ -132,11 +133,4 @@ def read_manifest(session_dir) -> Manifest:
 
 def write_manifest(session_dir, manifest: Manifest) -> Path:
     """Write atomically (temporary file, fsync, rename) and return the path."""
-    path = manifest_path(session_dir)
-    tmp = path.with_name(f".{MANIFEST}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(manifest.to_dict(), f, indent=2)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    return path
+    return write_json_atomically(manifest_path(session_dir), manifest.to_dict())

@@ -63,13 +63,14 @@ class PieceMcapWriter(McapWriter):
         head = struct.pack("<BQHIQQ", MESSAGE, 22 + len(data), connection.id, 0, timestamp,
                            timestamp)  # fmt: skip
         chunk.bio.write(head)
-        chunk.bio.write(data if isinstance(data, bytes) else bytes(data))
+        chunk.bio.write(data)  # a bytes payload is kept as it is, a view copied
         if chunk.bio.tell() > 2**20:
             self.close_chunk()
 
     def close_chunk(self) -> None:
         if self.compression:
-            return super().close_chunk()  # it compresses the chunk's getvalue()
+            super().close_chunk()  # it compresses the chunk's getvalue()
+            return
         chunk = self.chunk
         size = chunk.bio.tell()
         # Chunk: start, end, uncompressed size, crc (0: none), compression "", records size.
@@ -94,7 +95,6 @@ class PieceMcapWriter(McapWriter):
         self.chunks.append(_Record(entry))
         chunk.message_start_time, chunk.message_end_time = 2**63 - 1, 0
         chunk.bio, chunk.msgs = ChunkPieces(), type(chunk.msgs)(list)
-        return None
 
 
 class _Record(bytes):

@@ -238,11 +238,12 @@ class Recorder(Node):
             if line := self.errors.line(f"{self.names[topic]}: {err}"):
                 self.get_logger().error(line)
             return
-        other = self.camera_size.get(self.camera_partner[topic])
+        partner = self.camera_partner[topic]
+        other = self.camera_size.get(partner)
         if other is None or other == size:
             return
-        info, image = (size, other) if topic.endswith("/camera_info") else (other, size)
-        info_topic = topic if topic.endswith("/camera_info") else self.camera_partner[topic]
+        info_topic, info, image = (topic, size, other) if topic.endswith("/camera_info") \
+            else (partner, other, size)  # fmt: skip
         line = self.errors.line(
             f"{self.names[info_topic]} at stamp {stamp} has width {info[1]}, height {info[0]}; "
             f"expected the image's width {image[1]}, height {image[0]} (both recorded)"

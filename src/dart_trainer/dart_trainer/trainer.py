@@ -24,7 +24,6 @@ The train_after count goes on too: the episodes seen ended are kept in out_dir/e
 """
 
 import json
-import os
 import threading
 import time
 from pathlib import Path
@@ -37,6 +36,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from dart_interface import names, qos
+from dart_interface.files import write_json_atomically
 from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import sigma_to_msg
 from dart_interface.node_main import run_node
@@ -153,9 +153,7 @@ class Trainer(Node):
         path = self._ended_path()
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text(json.dumps({"ended": sorted(self.ended)}))
-            os.replace(tmp, path)
+            write_json_atomically(path, {"ended": sorted(self.ended)})
         except OSError as err:
             if line := self.errors.line(f"out_dir: cannot keep the train_after count in {path}: "
                                         f"{err}; a respawn would count from 0"):  # fmt: skip
