@@ -312,7 +312,10 @@ class Recorder(Node):
 
     def save(self, record: EpisodeRecord) -> None:
         self.session.manifest.unassigned = self.router.unassigned
-        self.session.put(record)
+        try:
+            self.session.put(record)
+        except OSError as err:  # a full disk: the manifest stays as last written, whole
+            self.router.stop(f"manifest write failed: {err}")
 
     def stop(self, reason: str, error: OSError | None) -> None:
         root = self.session.root
