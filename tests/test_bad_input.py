@@ -235,7 +235,6 @@ def set_parameter(probe, name, value):
     from rclpy.parameter import Parameter
 
     client = probe.node.create_client(SetParameters, "/injector/set_parameters")
-    probe.wait(client.service_is_ready, 10, "the injector's set_parameters")
     reply = probe.call(client, SetParameters.Request(parameters=[Parameter(name, value=value)
                                                                  .to_parameter_msg()]))  # fmt: skip
     probe.node.destroy_client(client)

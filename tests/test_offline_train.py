@@ -168,7 +168,6 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
 
         assert probe.spin_until(lambda: answered() >= int(status["step"]), 10), answered()
         setter = probe.node.create_client(SetParameters, "policy/set_parameters")
-        assert setter.wait_for_service(timeout_sec=10)
         bad = Parameter("checkpoint", value=str(tmp_path / "missing")).to_parameter_msg()
         result = probe.call(setter, SetParameters.Request(parameters=[bad])).results[0]
         assert not result.successful and "missing" in result.reason
@@ -223,7 +222,6 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
     try:
         probe.wait_for_injector()
         train = probe.node.create_client(Trigger, "dart/trainer/train")
-        assert train.wait_for_service(timeout_sec=30)
         reply = probe.spin_call(train, Trigger.Request())
         assert reply.success and "round 1 started" in reply.message
         busy = probe.spin_call(train, Trigger.Request())  # answers while it trains
@@ -256,7 +254,6 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
             "resumed after round 1"), 60), nodes[1].log()  # fmt: skip
         np.testing.assert_allclose(np.reshape(sigmas[-1].data, (3, 3)), result["sigma"])
         assert (statuses[-1].round, statuses[-1].checkpoint) == (1, checkpoints[0])
-        assert train.wait_for_service(timeout_sec=30)
         reply = probe.spin_call(train, Trigger.Request())
         assert reply.success and "round 2 started" in reply.message, reply.message
         assert probe.spin_until(lambda: statuses[-1].state == "done" and statuses[-1].round == 2,
@@ -308,7 +305,6 @@ def test_trainer_status_tells_a_failed_round_from_a_done_one(
         assert probe.spin_until(lambda: seen, 30) and seen[-1].state == "idle"
         episodes.publish(EpisodeStatus(0, 5, 0, done=True).to_msg())
         train = probe.node.create_client(Trigger, "dart/trainer/train")
-        assert train.wait_for_service(timeout_sec=30)
         assert probe.call(train, Trigger.Request()).success
         assert probe.spin_until(lambda: seen[-1].state == "failed", 120), trainer.log()
         assert seen[-1].round == 1 and "broken" in seen[-1].message

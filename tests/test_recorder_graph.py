@@ -246,7 +246,6 @@ def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, t
         probe.feed_labels(drive, steps=10)
         # The real free-space check, with the threshold raised above what the disk has.
         setter = probe.node.create_client(SetParameters, "recorder/set_parameters")
-        assert setter.wait_for_service(timeout_sec=10)
         huge = Parameter("min_free_mb", value=10**9).to_parameter_msg()
         assert probe.call(setter, SetParameters.Request(parameters=[huge])).results[0].successful
         assert nodes[0].wait_for_log("recording stopped: disk space low", timeout=10)

@@ -105,10 +105,17 @@ class Driver(EpisodeProbe):
         """A trainer round now (dart/trainer/train); returns its checkpoint once announced
         and loaded by the `policy` node (its `checkpoint` parameter equals it)."""
         before = self.trainer.round
-        self.wait(self.train_client.service_is_ready, 30, f"the {names.TRAIN} service")
-        reply = self.call(self.train_client, Trigger.Request())
-        if not reply.success:
-            raise RuntimeError(f"{names.TRAIN} refused: {reply.message}")
+        try:
+            reply = self.call(self.train_client, Trigger.Request())
+        except TimeoutError:
+            # A lost answer (see GraphProbe.ready) after the round started: its status says so.
+            if self.trainer.round <= before:
+                raise
+            started = f"round {self.trainer.round} (its answer was lost; its status came)"
+        else:
+            if not reply.success:
+                raise RuntimeError(f"{names.TRAIN} refused: {reply.message}")
+            started = reply.message
 
         def ended():
             status = self.trainer
@@ -116,7 +123,7 @@ class Driver(EpisodeProbe):
                 raise RuntimeError(f"the trainer's round {status.round} failed: {status.message}")
             return status.round > before and status.state == "done"
 
-        self.wait(ended, timeout, f"the trainer's {reply.message}")
+        self.wait(ended, timeout, f"the trainer's {started}")
         checkpoint = self.trainer.checkpoint
         self.wait(
             lambda: self.parameter(policy, "checkpoint") == checkpoint,

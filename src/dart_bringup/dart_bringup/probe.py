@@ -34,6 +34,8 @@ from dart_interface import names, qos
 from dart_interface.messages import action_to_twist, sigma_to_msg, twist_to_action
 from dart_interface.status import EpisodeStatus, RecorderStatus
 
+# s a fresh client waits after its service is up, before its first call (GraphProbe.ready).
+SETTLE = 0.5
 # Deep enough that a probe never drops what it counts.
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 # What the recorder must hear before episodes start: the sim's observations and status, the
@@ -61,6 +63,7 @@ class GraphProbe:
         self.executor.add_node(self.node)
         self.subscriptions = {}  # topic -> this probe's subscription
         self._parameter_clients = {}  # node name -> GetParameters client
+        self._settled = set()  # clients whose first call has waited for discovery (`ready`)
 
     def subscribe(self, cls, topic: str, callback, profile) -> None:
         self.subscriptions[topic] = self.node.create_subscription(cls, topic, callback, profile)
@@ -82,8 +85,22 @@ class GraphProbe:
                 raise TimeoutError(f"timed out after {timeout:.0f}s waiting for {what}")
             self.executor.spin_once(timeout_sec=self.period)
 
+    def ready(self, client, timeout: float = 30.0) -> None:
+        """Until `client`'s service is up; the first time, SETTLE s more.
+
+        `service_is_ready` means this side has matched the server. The server may not yet
+        have matched this client's response reader: Fast DDS then waits 100 ms for it and
+        drops the answer ("failed to send response (timeout)"), and the call would wait out
+        its timeout (CI, under load). A fresh client lets discovery settle first.
+        """
+        self.wait(client.service_is_ready, timeout, f"the {client.srv_name} service")
+        if client not in self._settled:
+            self.spin_for(SETTLE)
+            self._settled.add(client)
+
     def call(self, client, request, timeout: float = 30.0):
-        """Call a service (whose server is up) and return its response."""
+        """Call a service (once it is up: see `ready`) and return its response."""
+        self.ready(client, timeout)
         future = client.call_async(request)
         self.wait(future.done, timeout, f"an answer from {client.srv_name}")
         return future.result()
@@ -97,7 +114,6 @@ class GraphProbe:
                 GetParameters, f"{node}/get_parameters"
             )
         client = self._parameter_clients[node]
-        self.wait(client.service_is_ready, timeout, f"{node}'s parameter service")
         reply = self.call(client, GetParameters.Request(names=[name]), timeout)
         return parameter_value_to_python(reply.values[0])
 
@@ -142,7 +158,6 @@ class EpisodeProbe(GraphProbe):
 
     def reset(self, timeout: float = 30.0) -> str:
         """Start the sim's next episode; the reset's message (it names the seed)."""
-        self.wait(self.reset_client.service_is_ready, timeout, f"the {names.RESET} service")
         return self.call(self.reset_client, Trigger.Request(), timeout).message
 
     def wait_done(self, episode: int, timeout: float = 120.0) -> EpisodeStatus:
