@@ -15,6 +15,8 @@ spin, it returns the next spin's timeout, or None once the node is done. The exi
 a clean stop is the node's `exit_code` attribute when it has one (replay: 2 when the
 subscribers it waited for never came), else 0.
 
+Every node keeps the memory it frees for its next images (dart_interface.memory).
+
 A node asked to stop always stops: `stop_grace` seconds (20) after the first Ctrl-C or
 SIGTERM, a node still in its shutdown (a middleware teardown or a renderer that hangs) says so
 on stderr and exits EXIT_STUCK (3) at once. A node orphaned by a SIGKILLed launcher gets only
@@ -35,6 +37,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 
+from dart_interface.memory import keep_freed_memory
 from dart_interface.params import ParamSpec, help_text
 
 RCLError = rclpy_implementation.RCLError
@@ -71,12 +74,18 @@ def run_node(
     doc: str | None = None,
     step: Callable | None = None,
     stop_grace: float = STOP_GRACE,
+    executor_class=SingleThreadedExecutor,
 ) -> int:
-    """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0)."""
+    """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0).
+
+    `executor_class`: rclpy's EventsExecutor for a node whose messages come by the hundred per
+    second (the recorder): it waits and dispatches in C++, where SingleThreadedExecutor
+    rebuilds its wait set in Python for every message."""
     argv = sys.argv[1:] if args is None else list(args)
     if asks_for_help(argv):
         print(usage(name, params, doc))
         return 0
+    keep_freed_memory()  # images: see dart_interface.memory
     stop = threading.Event()
 
     def on_signal(signum, _frame) -> None:
@@ -101,7 +110,7 @@ def run_node(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         return 2
-    executor = SingleThreadedExecutor()
+    executor = executor_class()
     executor.add_node(node)
     timeout = POLL
     try:

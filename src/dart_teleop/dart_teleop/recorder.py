@@ -31,6 +31,7 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.srv import GetParameters
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -493,7 +494,10 @@ def main(args=None):
             return 2
         print(f"{len(repaired)} episode(s) needed repair")
         return 0
-    return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__)
+    # rclpy's EventsExecutor: half the recorder's user CPU per VGA image of its
+    # SingleThreadedExecutor (1.9-2.3 s against 4.6 s for 4,000 images; docs/results/throughput).
+    return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__,
+                    executor_class=EventsExecutor)  # fmt: skip
 
 
 if __name__ == "__main__":
