@@ -20,7 +20,8 @@ test: setup lint
 	@$(ENV) python -m pytest $(PYTEST_ARGS)
 
 # Every benchmark with a target, 3 runs each, one table (docs/results/bench.md); exit 1 on a
-# miss. BENCH_ARGS="--quick", "--only sim_rate", "--repeat 5", "--smoke" (plumbing only).
+# miss. BENCH_ARGS="--quick", "--only sim_rate", "--repeat 5", "--smoke" (plumbing only,
+# no table written).
 bench: setup
 	@$(ENV) python benchmarks/run_all.py $(BENCH_ARGS)
 

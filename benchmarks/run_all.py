@@ -19,7 +19,8 @@ goes to stdout and, with the date, the machine (nproc, CPU model) and the per-ru
 
 Not run here: studies without a target (blind_baselines, expert_success: study numbers, long;
 `--studies` or `--only` runs them, as informational rows), and the helpers other benchmarks
-start (HELPERS). `--smoke` runs each at its smallest size: for the plumbing, not the numbers.
+start (HELPERS). `--smoke` runs each at its smallest size: for the plumbing, not the numbers,
+so it writes no table unless `--out` is given.
 
     source launch_scripts/env.sh && python benchmarks/run_all.py [--quick] [--only NAME ...]
 """
@@ -280,7 +281,8 @@ def main(argv=None, benchmarks=BENCHMARKS) -> int:
     parser.add_argument("--studies", action="store_true", help="also the studies (no target)")
     parser.add_argument("--repeat", type=int, default=3, help="runs of each (default 3)")
     parser.add_argument("--smoke", action="store_true", help="smallest sizes: plumbing only")
-    parser.add_argument("--out", type=Path, default=OUT, help=f"the table file (default {OUT})")
+    parser.add_argument("--out", type=Path, help=f"the table file (default {OUT}; with --smoke, "
+                        "none unless given: smoke numbers are not results)")  # fmt: skip
     parser.add_argument("--no-write", action="store_true", help="print the table only")
     parser.add_argument("--log-dir", type=Path, help="each run's log and rows (default: a new "
                         "temporary directory)")  # fmt: skip
@@ -320,7 +322,9 @@ def main(argv=None, benchmarks=BENCHMARKS) -> int:
     lines = aggregate(chosen, records, args.repeat)
     text = report(args, argv, lines, records, reasons, started)
     print("\n" + table(lines))
-    if not args.no_write:
+    if args.out is None and not args.smoke:
+        args.out = OUT
+    if not args.no_write and args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(text)
         print(f"written to {args.out}")

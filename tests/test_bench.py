@@ -117,6 +117,20 @@ def test_all_met_exits_zero_and_info_rows_do_not_fail(fakes, tmp_path):
     )
 
 
+def test_a_smoke_run_writes_no_results_table_unless_told(fakes, tmp_path, monkeypatch):
+    default = tmp_path / "results" / "bench.md"
+    monkeypatch.setattr(run_all, "OUT", default)
+    args = ["--smoke", "--repeat", "1", "--log-dir", str(tmp_path / "l")]
+    assert run_all.main(args, benchmarks=[fakes["good"]]) == 0
+    assert not default.exists()  # smoke numbers are not results
+    out = tmp_path / "smoke.md"
+    assert run_all.main([*args, "--out", str(out)], benchmarks=[fakes["good"]]) == 0
+    assert "good | hop" in out.read_text() and not default.exists()
+    assert run_all.main(["--repeat", "1", "--log-dir", str(tmp_path / "m")],
+                        benchmarks=[fakes["good"]]) == 0  # fmt: skip
+    assert "good | hop" in default.read_text()
+
+
 def test_a_figure_passes_only_when_every_repeat_passes(fakes, tmp_path):
     out = tmp_path / "bench.md"
     assert (
