@@ -15,8 +15,12 @@ ms with these settings (glibc's MALLOC_ environment variables); the recorder 2.9
 
 `keep_freed_memory()` sets glibc's mmap threshold to its maximum (32 MiB: blocks below it come
 from the heap and are reused) and stops the heap trimming below 256 MiB free at its top.
-`dart_interface.node_main.run_node` calls it for every node. Elsewhere than glibc it does
-nothing and says so (False).
+The recorder calls it once at start (its main); so does the benchmarks' bare subscriber, so
+that the comparison stays one of the recorder's own work. Elsewhere than glibc it does nothing
+and says so (False). Not applied to every node: during one full test run with it in every
+node, two nodes' Fast DDS async writer threads spun at 100% CPU from start-up (the busy loop
+of ros2/rmw_fastrtps#666, not reproduced since); whether the allocator setting made it more
+likely is not known, so it stays where it was measured.
 """
 
 import ctypes

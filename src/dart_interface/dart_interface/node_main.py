@@ -15,8 +15,6 @@ spin, it returns the next spin's timeout, or None once the node is done. The exi
 a clean stop is the node's `exit_code` attribute when it has one (replay: 2 when the
 subscribers it waited for never came), else 0.
 
-Every node keeps the memory it frees for its next images (dart_interface.memory).
-
 A node asked to stop always stops: `stop_grace` seconds (20) after the first Ctrl-C or
 SIGTERM, a node still in its shutdown (a middleware teardown or a renderer that hangs) says so
 on stderr and exits EXIT_STUCK (3) at once. A node orphaned by a SIGKILLed launcher gets only
@@ -37,7 +35,6 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.signals import SignalHandlerOptions
 
-from dart_interface.memory import keep_freed_memory
 from dart_interface.params import ParamSpec, help_text
 
 RCLError = rclpy_implementation.RCLError
@@ -85,7 +82,6 @@ def run_node(
     if asks_for_help(argv):
         print(usage(name, params, doc))
         return 0
-    keep_freed_memory()  # images: see dart_interface.memory
     stop = threading.Event()
 
     def on_signal(signum, _frame) -> None:

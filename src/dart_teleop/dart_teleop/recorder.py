@@ -43,6 +43,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from dart_interface import names
 from dart_interface.manifest import LOADABLE, EpisodeRecord, ManifestError
+from dart_interface.memory import keep_freed_memory
 from dart_interface.node_main import RCLError, run_node
 from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.qos import LATCHED_QOS
@@ -496,6 +497,8 @@ def main(args=None):
         return 0
     # rclpy's EventsExecutor: half the recorder's user CPU per VGA image of its
     # SingleThreadedExecutor (1.9-2.3 s against 4.6 s for 4,000 images; docs/results/throughput).
+    # Freed memory kept: see dart_interface.memory.
+    keep_freed_memory()
     return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__,
                     executor_class=EventsExecutor)  # fmt: skip
 
