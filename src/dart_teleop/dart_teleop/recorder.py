@@ -31,7 +31,6 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.srv import GetParameters
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -495,12 +494,11 @@ def main(args=None):
             return 2
         print(f"{len(repaired)} episode(s) needed repair")
         return 0
-    # rclpy's EventsExecutor: half the recorder's user CPU per VGA image of its
-    # SingleThreadedExecutor (1.9-2.3 s against 4.6 s for 4,000 images; docs/results/throughput).
-    # Freed memory kept: see dart_interface.memory.
-    keep_freed_memory()
-    return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__,
-                    executor_class=EventsExecutor)  # fmt: skip
+    # Not rclpy's EventsExecutor, though it halves the user CPU per VGA image (1.9-2.3 s
+    # against 4.6 s for 4,000 images; docs/results/throughput): with it, one CI run lost an
+    # executed command early in an episode (test_evaluate), not yet explained.
+    keep_freed_memory()  # see dart_interface.memory
+    return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__)
 
 
 if __name__ == "__main__":
