@@ -75,9 +75,9 @@ def run_node(
 ) -> int:
     """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0).
 
-    `executor_class`: rclpy's EventsExecutor for a node whose messages come by the hundred per
-    second (the recorder): it waits and dispatches in C++, where SingleThreadedExecutor
-    rebuilds its wait set in Python for every message."""
+    `executor_class`: another rclpy executor, e.g. rclpy.experimental.EventsExecutor, which
+    waits and dispatches in C++ where SingleThreadedExecutor rebuilds its wait set in Python
+    for every message (measured for the recorder, not used yet: docs/results/throughput)."""
     argv = sys.argv[1:] if args is None else list(args)
     if asks_for_help(argv):
         print(usage(name, params, doc))
