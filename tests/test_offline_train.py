@@ -222,9 +222,9 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
     try:
         probe.wait_for_injector()
         train = probe.node.create_client(Trigger, "dart/trainer/train")
-        reply = probe.spin_call(train, Trigger.Request())
+        reply = probe.spin_call(train, Trigger.Request(), settle=True)
         assert reply.success and "round 1 started" in reply.message
-        busy = probe.spin_call(train, Trigger.Request())  # answers while it trains
+        busy = probe.spin_call(train, Trigger.Request(), settle=True)  # answers while it trains
         assert not busy.success and "still training" in busy.message
         assert probe.spin_until(lambda: checkpoints, 240), nodes[1].log()
         assert probe.spin_until(lambda: statuses[-1].state == "done", 10)
@@ -254,7 +254,7 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
             "resumed after round 1"), 60), nodes[1].log()  # fmt: skip
         np.testing.assert_allclose(np.reshape(sigmas[-1].data, (3, 3)), result["sigma"])
         assert (statuses[-1].round, statuses[-1].checkpoint) == (1, checkpoints[0])
-        reply = probe.spin_call(train, Trigger.Request())
+        reply = probe.spin_call(train, Trigger.Request(), settle=True)
         assert reply.success and "round 2 started" in reply.message, reply.message
         assert probe.spin_until(lambda: statuses[-1].state == "done" and statuses[-1].round == 2,
                                 240), nodes[1].log()  # fmt: skip

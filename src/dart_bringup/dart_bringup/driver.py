@@ -106,7 +106,7 @@ class Driver(EpisodeProbe):
         and loaded by the `policy` node (its `checkpoint` parameter equals it)."""
         before = self.trainer.round
         try:
-            reply = self.call(self.train_client, Trigger.Request())
+            reply = self.call(self.train_client, Trigger.Request(), settle=True)
         except TimeoutError:
             # A lost answer (see GraphProbe.ready) after the round started: its status says so.
             if self.trainer.round <= before:

@@ -85,22 +85,25 @@ class GraphProbe:
                 raise TimeoutError(f"timed out after {timeout:.0f}s waiting for {what}")
             self.executor.spin_once(timeout_sec=self.period)
 
-    def ready(self, client, timeout: float = 30.0) -> None:
-        """Until `client`'s service is up; the first time, SETTLE s more.
+    def ready(self, client, timeout: float = 30.0, settle: bool = False) -> None:
+        """Until `client`'s service is up; with `settle`, the first time, SETTLE s more.
 
         `service_is_ready` means this side has matched the server. The server may not yet
         have matched this client's response reader: Fast DDS then waits 100 ms for it and
         drops the answer ("failed to send response (timeout)"), and the call would wait out
-        its timeout (CI, under load). A fresh client lets discovery settle first.
+        its timeout (CI, under load). A fresh client lets discovery settle first. Only where
+        asked (a call that cannot be sent again, like dart/trainer/train): with the settle on
+        every first call, the evaluation's recorder lost an executed command in 1 of 3-5 runs
+        under load (tests/test_evaluate.py), 0 of 5 without; why is not known yet.
         """
         self.wait(client.service_is_ready, timeout, f"the {client.srv_name} service")
-        if client not in self._settled:
+        if settle and client not in self._settled:
             self.spin_for(SETTLE)
             self._settled.add(client)
 
-    def call(self, client, request, timeout: float = 30.0):
+    def call(self, client, request, timeout: float = 30.0, settle: bool = False):
         """Call a service (once it is up: see `ready`) and return its response."""
-        self.ready(client, timeout)
+        self.ready(client, timeout, settle)
         future = client.call_async(request)
         self.wait(future.done, timeout, f"an answer from {client.srv_name}")
         return future.result()
