@@ -3,8 +3,8 @@
 Subscribes to the TOPIC arguments (`python benchmarks/raw_counter.py [--write FILE] [TOPIC
 ...]`), by default to the head image. `--write FILE`: also append every message's bytes to
 FILE, as they come (the least a recorder must do: the bare write path, no bag format). It
-keeps freed memory as every node of the graph does (dart_interface.memory), so that a
-comparison with a node measures that node's own work.
+keeps freed memory as the recorder does (dart_interface.memory), so that a comparison with
+the recorder measures the recorder's own work.
 """
 
 import argparse

@@ -71,13 +71,8 @@ def run_node(
     doc: str | None = None,
     step: Callable | None = None,
     stop_grace: float = STOP_GRACE,
-    executor_class=SingleThreadedExecutor,
 ) -> int:
-    """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0).
-
-    `executor_class`: another rclpy executor, e.g. rclpy.experimental.EventsExecutor, which
-    waits and dispatches in C++ where SingleThreadedExecutor rebuilds its wait set in Python
-    for every message (measured for the recorder, not used yet: docs/results/throughput)."""
+    """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0)."""
     argv = sys.argv[1:] if args is None else list(args)
     if asks_for_help(argv):
         print(usage(name, params, doc))
@@ -106,7 +101,7 @@ def run_node(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         return 2
-    executor = executor_class()
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     timeout = POLL
     try:

@@ -494,9 +494,8 @@ def main(args=None):
             return 2
         print(f"{len(repaired)} episode(s) needed repair")
         return 0
-    # Not rclpy's EventsExecutor, though it halves the user CPU per VGA image (1.9-2.3 s
-    # against 4.6 s for 4,000 images; docs/results/throughput): with it, one CI run lost an
-    # executed command early in an episode (test_evaluate), not yet explained.
+    # Not rclpy's EventsExecutor, though it halves the user CPU per VGA image: off until a CI
+    # run with it passes (docs/results/throughput).
     keep_freed_memory()  # see dart_interface.memory
     return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__)
 
