@@ -16,6 +16,7 @@ from dart_bringup.config import (
     Method,
     MethodRegistry,
     Profile,
+    alpha_method_id,
     load_profile,
     load_profiles,
     seeds_of,
@@ -124,8 +125,8 @@ def test_the_registry_refuses_a_second_registration():
         registry.register(Method("bc", "Another BC", "none"))
     with pytest.raises(ConfigError, match="method label 'BC' is registered twice"):
         registry.register(Method("bc2", "BC", "none"))
-    with pytest.raises(ConfigError, match=r"methods: unknown method 'dart9'; known: \['bc'\]"):
-        registry.select(["bc", "dart9"])
+    with pytest.raises(ConfigError, match=r"methods: unknown method 'dagger9'; known: \['bc'\]"):
+        registry.select(["bc", "dagger9"])
 
 
 def test_a_methods_file_with_a_duplicate_is_refused(tmp_path):
@@ -169,6 +170,50 @@ def test_screen_and_experiment_refuse_a_bad_config_before_running(tmp_path):
         assert run.returncode == 2, run.stderr
         assert f"{override}: epochs must be an integer >= 1; got -1" in run.stderr
     assert not (tmp_path / "experiment").exists()
+
+
+def test_dart_at_any_alpha_has_an_id_the_registry_resolves():
+    assert METHODS[alpha_method_id(3)] is METHODS["dart3"]  # the registered one
+    assert METHODS[alpha_method_id(6.0)] is METHODS["dart6"]
+    half = METHODS["dart0p5"]
+    assert (half.id, half.label, half.mode, half.alpha) == ("dart0p5", "DART (alpha=0.5)",
+                                                           "gaussian", 0.5)  # fmt: skip
+    assert half.sigma(np.eye(3)) == pytest.approx((0.5 * np.eye(3)).ravel())
+    assert [alpha_method_id(a) for a in (10, 12.25, 0.0001, 1000)] == [
+        "dart10", "dart12p25", "dart0p0001", "dart1000"]  # fmt: skip
+    assert [METHODS[i].alpha for i in ("dart10", "dart12p25")] == [10.0, 12.25]
+    # Only the canonical spelling names a method; the message says how to name one.
+    for bad in ("dart3p0", "dart0", "dart1001", "dart0p00001", "dart03", "dartx"):
+        with pytest.raises(ConfigError, match=f"unknown method '{bad}'.*dart<alpha>"):
+            METHODS[bad]
+    for bad in (0, -1, float("nan"), float("inf"), 1e-5, 0.12345, 1001, True, "3"):
+        with pytest.raises(ConfigError, match=r"alpha must be a number in \[0.0001, 1000\]"):
+            alpha_method_id(bad)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--alphas", "0"], "--alphas: alpha must be a number in [0.0001, 1000]"),
+        (["--alphas", "nan"], "--alphas: alpha must be a number in [0.0001, 1000]"),
+        (["--alphas", "x"], "argument --alphas: invalid float value: 'x'"),
+        (["--methods", "bc", "dart3", "--alphas", "3"], "methods must not repeat an entry"),
+        (["--methods", "dartx"], "unknown method 'dartx'"),
+        (["--threads", "0"], "--threads must be an integer >= 1; got 0"),
+        (["--ray", "--workers", "0"], "--workers must be an integer >= 1; got 0"),
+        (["--workers", "2"], "--workers sizes the local Ray: it needs --ray without an address"),
+        (["--ray", "h:1", "--workers", "2"], "--workers sizes the local Ray"),
+    ],
+)
+def test_the_experiment_refuses_a_bad_sweep_before_running(tmp_path, args, message):
+    run = subprocess.run(
+        ["ros2", "run", "dart_bringup", "experiment", "--profile", "debug", *args, "--out",
+         str(tmp_path / "run")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert run.returncode == 2, run.stderr
+    assert message in run.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_profile_dataclass_checks_types_directly():

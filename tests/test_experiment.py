@@ -1,4 +1,5 @@
-"""The experiment (make run) in its debug size: every method through the real graph."""
+"""The experiment (make run) in its debug size: every method through the real graph; the same
+units as Ray tasks give the same rows."""
 
 import json
 import subprocess
@@ -13,21 +14,21 @@ METHODS = ["BC", "DART (alpha=3)", "DART (alpha=6)", "Isotropic", "DAgger", "DAg
 IDS = ["bc", "dart3", "dart6", "isotropic", "dagger", "dagger_b"]
 
 
-def test_debug_experiment_writes_the_report(tmp_path):
-    out = tmp_path / "run"
-    run = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "launch_scripts" / "experiment.py"),
-            "--profile",
-            "debug",
-            "--out",
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+def experiment(out: Path, *args: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(ROOT / "launch_scripts" / "experiment.py"), "--profile",
+               "debug", "--threads", "1", *args, "--out", str(out)]  # fmt: skip
+    return subprocess.run(command, capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def sequential(tmp_path_factory):
+    """The debug experiment, one unit after another: (its output directory, the process)."""
+    out = tmp_path_factory.mktemp("sequential") / "run"
+    return out, experiment(out)
+
+
+def test_debug_experiment_writes_the_report(sequential):
+    out, run = sequential
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())["results"]
     assert [r["method"] for r in results] == METHODS
@@ -80,6 +81,46 @@ def test_debug_experiment_writes_the_report(tmp_path):
     assert "| BC | 0.000, 0.000, 0.000 | 0.000, 0.000, 0.000 | - |" in report
     for plot in ("success.png", "covariate_shift.png", "sigma.png"):
         assert (out / plot).stat().st_size > 5000
+
+
+def numbers(row: dict) -> dict:
+    """A results row without its wall times (which differ from run to run)."""
+    return {k: v for k, v in row.items() if "wall" not in k}
+
+
+def test_units_as_ray_tasks_give_the_sequential_rows(sequential, tmp_path):
+    """Two local Ray workers run the units side by side, each on its own ROS_DOMAIN_ID; an
+    alpha sweep's DART (alpha=3) and (alpha=6) are the registered methods' rows."""
+    out = tmp_path / "ray"
+    run = experiment(out, "--ray", "--workers", "2", "--methods", "bc", "dagger",
+                     "--alphas", "3", "6")  # fmt: skip
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert "ray: 2 CPUs, 1 a task" in run.stdout
+    assert "ray: 4/4 units done" in run.stdout
+    data = json.loads((out / "results.json").read_text())
+    assert data["methods"] == ["bc", "dagger", "dart3", "dart6"] and data["failed"] == []
+    rows = data["results"]
+    assert [r["method_id"] for r in rows] == ["bc", "dagger", "dart3", "dart6"]
+    reference = {
+        r["method_id"]: r
+        for r in json.loads((sequential[0] / "results.json").read_text())["results"]
+    }
+    for row in rows:
+        assert numbers(row) == numbers(reference[row["method_id"]]), row["method_id"]
+    # Side by side: the shared phase first, then the units two at a time in two workers (on
+    # two ROS_DOMAIN_IDs: graphs sharing one would mix their topics, and their rows would not
+    # be the sequential ones).
+    schedule = {e["unit"]: e for e in data["schedule"]}
+    assert set(schedule) == {"shared_s0", "bc_s0", "dagger_s0", "dart3_s0", "dart6_s0"}
+    units = [schedule[u] for u in ("bc_s0", "dagger_s0", "dart3_s0", "dart6_s0")]
+    assert all(u["start"] >= schedule["shared_s0"]["end"] for u in units)
+    assert len({u["pid"] for u in units}) == 2
+    overlapping = [(a["unit"], b["unit"]) for i, a in enumerate(units) for b in units[i + 1:]
+                   if a["start"] < b["end"] and b["start"] < a["end"]]  # fmt: skip
+    assert overlapping, data["schedule"]
+    report = (out / "report.md").read_text()
+    for label in ("BC", "DAgger", "DART (alpha=3)", "DART (alpha=6)"):
+        assert f"| {label} | 5 | " in report
 
 
 def test_report_merges_runs_of_several_seeds(tmp_path):

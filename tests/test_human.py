@@ -160,7 +160,8 @@ def _args(tmp_path, *argv):
     ("argv", "error"),
     [
         (["--mode", "dagger"], "DAgger needs a learned policy"),
-        (["--mode", "dart9"], "--mode must be one of"),
+        (["--mode", "dart9p99999"], r"--mode must be one of .* or dart<alpha>"),
+        (["--mode", "gauss"], r"--mode must be one of .* or dart<alpha>"),
         (["--source", "telepathy"], "--source must be one of"),
         (["--source", "keyboard", "--lockstep"], "a person needs the sim in real time"),
         (["--image", "big"], "--image must be WIDTHxHEIGHT"),
@@ -174,6 +175,13 @@ def _args(tmp_path, *argv):
 def test_the_session_refuses_bad_arguments_naming_them(tmp_path, argv, error):
     with pytest.raises(session.SessionError, match=error):
         session.plan(_args(tmp_path, *argv))
+
+
+def test_a_session_runs_dart_at_any_alpha(tmp_path):
+    plan = session.plan(_args(tmp_path, "--mode", "dart2", "--session", "a2"))
+    assert (plan["method"].label, plan["method"].alpha) == ("DART (alpha=2)", 2.0)
+    trainer = next(s for s in plan["specs"] if s.executable == "trainer")
+    assert trainer.params["alpha"] == 2.0 and trainer.params["relative"] is True
 
 
 def test_a_dart_session_plans_the_trainer_and_a_human_label_offset(tmp_path):

@@ -59,7 +59,7 @@ def test_screen_runs_dagger_with_the_policy_in_the_loop(tmp_path):
 @pytest.mark.parametrize(
     ("methods", "message"),
     [
-        (["dart9"], r"methods: unknown method 'dart9'; known: \['bc', 'dart3'"),
+        (["dagger_c"], r"methods: unknown method 'dagger_c'; known: \['bc', 'dart3'"),
     ],
 )
 def test_screen_refuses_a_method_it_cannot_run(methods, message):

@@ -4,6 +4,7 @@ executes), typed and validated, loaded from the YAML files shipped in `dart_brin
     profile = load_profile("quick")                        # config/profiles.yaml
     profile = load_profile("quick", override="my.yaml")    # some of Profile's fields on top
     METHODS["dart3"].label                                 # "DART (alpha=3)"
+    METHODS["dart0p5"].alpha                               # 0.5: any alpha, for a sweep
     start_seeds(seed, "eval", 8)                           # the sim seeds of a phase
 
 One seed scheme serves the graph experiment and the in-process screen: experiment seed s
@@ -13,6 +14,7 @@ only, never trained on) and the evaluation never share a start. Bad input raises
 naming the field (and the file) and the expected value.
 """
 
+import math
 import re
 from dataclasses import MISSING, asdict, dataclass, field, fields, replace
 from importlib.resources import files
@@ -28,6 +30,7 @@ __all__ = [
     "Method",
     "MethodRegistry",
     "Profile",
+    "alpha_method_id",
     "load_profile",
     "load_profiles",
     "seeds_of",
@@ -42,6 +45,9 @@ PHASES = {"initial": 0, "more": 1000, "val": 8000, "eval": 900_000}  # first see
 MAX_SEED = 89  # above it, seed s + 90's demonstrations would reuse seed s's evaluation starts
 MODES = ("none", "gaussian", "isotropic", "dagger")  # injector modes the protocol uses
 RETRAIN = ("every", "rounds")
+# DART at any relative alpha, by id, for a sweep: dart<integer part>[p<decimals>] (dart0p5).
+ALPHA_ID = re.compile(r"dart(\d+)(?:p(\d+))?")
+ALPHA_RANGE = (1e-4, 1000.0)  # what an id's 4 decimals can name, up to 1000 Sigma_hat_1
 
 
 class ConfigError(ValueError):
@@ -250,6 +256,34 @@ class Method:
         return self.mode == "dagger"
 
 
+def alpha_method_id(alpha) -> str:
+    """The id of DART at relative alpha `alpha` (dart3, dart0p5): METHODS resolves it to that
+    method, the registered one where there is one (dart3, dart6)."""
+    low, high = ALPHA_RANGE
+    ok = isinstance(alpha, int | float) and not isinstance(alpha, bool) and math.isfinite(alpha)
+    if not ok or not low <= alpha <= high or abs(round(alpha, 4) - alpha) > 1e-12:
+        raise ConfigError(f"alpha must be a number in [{low:g}, {high:g}] with at most 4 "
+                          f"decimals; got {alpha!r}")  # fmt: skip
+    return "dart" + f"{alpha:.4f}".rstrip("0").rstrip(".").replace(".", "p")
+
+
+def _alpha_method(method_id: str) -> Method | None:
+    """DART at the alpha an id like dart0p5 names; None if it names none (or not canonically:
+    dart3p0 is dart3)."""
+    match = ALPHA_ID.fullmatch(method_id)
+    if not match:
+        return None
+    alpha = float(f"{match[1]}.{match[2] or 0}")
+    try:
+        canonical = alpha_method_id(alpha)
+    except ConfigError:
+        return None
+    if canonical != method_id:
+        return None
+    text = canonical[4:].replace("p", ".")
+    return Method(id=method_id, label=f"DART (alpha={text})", mode="gaussian", alpha=alpha)
+
+
 @dataclass
 class MethodRegistry:
     """Methods by id, in registration order; an id or a label is registered once."""
@@ -265,12 +299,13 @@ class MethodRegistry:
         return method
 
     def __getitem__(self, method_id: str) -> Method:
-        try:
+        """The registered method, else DART at the alpha the id names (dart0p5)."""
+        if method_id in self._methods:
             return self._methods[method_id]
-        except KeyError:
-            raise ConfigError(
-                f"unknown method {method_id!r}; known: {list(self._methods)}"
-            ) from None
+        if isinstance(method_id, str) and (method := _alpha_method(method_id)):
+            return method
+        raise ConfigError(f"unknown method {method_id!r}; known: {list(self._methods)}, or "
+                          f"dart<alpha> for DART at any alpha (dart0p5: 0.5)")  # fmt: skip
 
     def __contains__(self, method_id) -> bool:
         return method_id in self._methods

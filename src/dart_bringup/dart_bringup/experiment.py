@@ -14,6 +14,8 @@ the round-1 policy throughout).
     ros2 run dart_bringup experiment --profile quick       # make run: minutes
     ros2 run dart_bringup experiment --profile paper       # 10 + 30 demos, 20 starts, 3 seeds
     ros2 run dart_bringup experiment --profile quick --config my.yaml   # some fields changed
+    ros2 run dart_bringup experiment --profile paper --ray   # each (seed, method) a Ray task
+    ros2 run dart_bringup experiment --profile paper --ray --methods bc --alphas 1 3 6 10
 
 Writes runs/<timestamp>/ (relative to the working directory): results.json, report.md and
 its plots (see report.py), data/ (every session), ckpt/ (every fit) and logs/ (every node).
@@ -21,13 +23,23 @@ its plots (see report.py), data/ (every session), ckpt/ (every fit) and logs/ (e
 
 import argparse
 import json
+import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from dart_bringup.config import METHODS, ConfigError, Method, Profile, load_profile, seeds_of
+from dart_bringup.config import (
+    METHODS,
+    ConfigError,
+    Method,
+    Profile,
+    alpha_method_id,
+    load_profile,
+    seeds_of,
+)
 from dart_bringup.driver import Driver, run_graph
 from dart_bringup.evaluate import evaluate_checkpoint
 from dart_bringup.graphs import (
@@ -52,6 +64,28 @@ from dart_trainer.training import TrainConfig
 
 ZERO_SIGMA = [0.0] * 9
 EPISODE_TIMEOUT = 600.0  # s: one episode of the slowest phase on a loaded machine
+
+
+@dataclass(frozen=True)
+class SeedPhase:
+    """A seed's shared phase, as its methods' units need it."""
+
+    seed: int
+    demos: int  # clean demonstrations (the validation ones are not trained on)
+    collect_wall_s: float  # the clean and validation phases
+    round1: RoundResult  # the first fit: its checkpoint and Sigma_hat_1
+
+
+def set_threads(threads: int | None) -> None:
+    """Compute threads of this process's torch and of every node it starts from now on (the
+    trainer's fits, the policy's inference); None leaves torch's default. The results depend
+    on it (floating-point sums in another order): the same count, the same numbers."""
+    if threads is None:
+        return
+    import torch
+
+    torch.set_num_threads(threads)
+    os.environ["OMP_NUM_THREADS"] = str(threads)
 
 
 class Experiment:
@@ -185,6 +219,14 @@ class Experiment:
         }
 
     def run_seed(self, seed: int) -> None:
+        """The seed's shared phase, then each method's unit, one after another."""
+        shared = self.run_shared(seed)
+        for method in self.methods:
+            self.results.append(self.run_unit(method, shared))
+
+    def run_shared(self, seed: int) -> "SeedPhase":
+        """What every method of a seed shares: its clean and validation demonstrations, and
+        the first fit (Sigma_hat_1) on the clean ones."""
         p = self.profile
         initial = self.session(f"initial_s{seed}")
         self.log(f"[seed {seed}] {p.demos_initial} demonstrations without noise")
@@ -193,20 +235,24 @@ class Experiment:
             self.log(f"[seed {seed}] {p.demos_val} validation demonstrations (early stopping)")
             wall0 += self.collect_clean(f"val_s{seed}", seed, "val", p.demos_val)[1]
         round1 = self.fit([initial], self.out / "ckpt" / f"round1_s{seed}", 0.2, seed)
-        sigma_hat = np.asarray(round1.sigma_hat)
-        self.log(f"[seed {seed}] Sigma_hat_1 diag {np.diag(sigma_hat).round(6).tolist()}")
-        for method in self.methods:
-            self.log(f"[seed {seed}] {method.label}: {p.demos_more} more demonstrations "
-                     f"({method.mode})")  # fmt: skip
-            row = self.run_method(method, seed, initial, round1)
-            row["demos"] += len(m0.episodes)
-            row["collect_wall_s"] += wall0
-            # What every method's row shares: the clean phases and the first fit.
-            row["shared_collect_wall_s"] = wall0
-            row["shared_train_wall_s"] = round1.train_wall_s
-            self.results.append(row)
-            self.log(f"[seed {seed}] {method.label}: {row['successes']}/{row['trials']} "
-                     f"successes on held-out starts")  # fmt: skip
+        self.log(f"[seed {seed}] Sigma_hat_1 diag "
+                 f"{np.diag(np.asarray(round1.sigma_hat)).round(6).tolist()}")  # fmt: skip
+        return SeedPhase(seed, len(m0.episodes), wall0, round1)
+
+    def run_unit(self, method: Method, shared: "SeedPhase") -> dict:
+        """One (seed, method) unit after the seed's shared phase: the method's results row."""
+        seed = shared.seed
+        self.log(f"[seed {seed}] {method.label}: {self.profile.demos_more} more demonstrations "
+                 f"({method.mode})")  # fmt: skip
+        row = self.run_method(method, seed, self.session(f"initial_s{seed}"), shared.round1)
+        row["demos"] += shared.demos
+        row["collect_wall_s"] += shared.collect_wall_s
+        # What every method's row shares: the clean phases and the first fit.
+        row["shared_collect_wall_s"] = shared.collect_wall_s
+        row["shared_train_wall_s"] = shared.round1.train_wall_s
+        self.log(f"[seed {seed}] {method.label}: {row['successes']}/{row['trials']} "
+                 f"successes on held-out starts")  # fmt: skip
+        return row
 
     def run_method(self, method: Method, seed: int, initial: SessionSpec, round1) -> dict:
         """One method's demonstrations, final fit and evaluation: its results row, counting
@@ -304,12 +350,43 @@ def main(argv=None) -> int:
                         help="a YAML file of Profile fields laid over --profile (e.g. "
                         "'epochs: 5' or 'methods: [bc, dart3]')")  # fmt: skip
     parser.add_argument("--seeds", type=int, nargs="+", help="override the profile's seeds")
+    parser.add_argument("--methods", nargs="+", metavar="ID",
+                        help="override the profile's methods: ids of config/methods.yaml, or "
+                        "dart<alpha> (dart0p5: DART at alpha 0.5)")  # fmt: skip
+    parser.add_argument("--alphas", type=float, nargs="+", metavar="ALPHA",
+                        help="DART at each relative alpha (Sigma = ALPHA Sigma_hat_1), after the "
+                        "methods: an alpha sweep")  # fmt: skip
+    parser.add_argument("--threads", type=int, metavar="N",
+                        help="compute threads of the fits and of every node (default: torch's "
+                        "own; under --ray 1, a Ray CPU each). The same N gives the same "
+                        "numbers, sequential or on Ray")  # fmt: skip
+    parser.add_argument("--ray", nargs="?", const="", metavar="ADDRESS",
+                        help="run every (seed, method) unit as a Ray task (dart_bringup.sweep): "
+                        "on the cluster at ADDRESS, or without one on a local Ray with "
+                        "--workers CPUs")  # fmt: skip
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="CPUs of the local Ray of --ray (default: every core)",
+    )
     parser.add_argument("--out", type=Path, help="output directory (default: runs/<timestamp>)")
     args = parser.parse_args(argv)
+    for name in ("threads", "workers"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            parser.error(f"--{name} must be an integer >= 1; got {getattr(args, name)}")
+    if args.workers is not None and args.ray != "":
+        parser.error("--workers sizes the local Ray: it needs --ray without an address")
     try:
         profile = load_profile(args.profile, args.config)
         if args.seeds:
             profile = profile.override({"seeds": args.seeds}, source="--seeds")
+        methods = list(args.methods or profile.methods)
+        try:
+            methods += [alpha_method_id(alpha) for alpha in args.alphas or ()]
+        except ConfigError as err:
+            raise ConfigError(f"--alphas: {err}") from None
+        profile = profile.override({"methods": methods}, source="--methods/--alphas")
         METHODS.select(profile.methods)
     except ConfigError as err:
         parser.error(str(err))
@@ -324,14 +401,36 @@ def main(argv=None) -> int:
     except ValueError as err:
         parser.error(str(err))
     out.mkdir(parents=True)
-    for seed in profile.seeds:
-        experiment.run_seed(seed)
-    (out / "results.json").write_text(
-        json.dumps(results_json(name, profile, experiment.results), indent=2)
-    )
-    report = write_report(out, name, profile, experiment.results, wall_s=time.monotonic() - started)
-    print(f"\n{report.read_text()}\nreport: {report}")
-    return 0
+    sweep = {}
+    if args.ray is None:
+        set_threads(args.threads)
+        for seed in profile.seeds:
+            experiment.run_seed(seed)
+        results = experiment.results
+    else:
+        from dart_bringup.sweep import RayUnavailable, run_on_ray
+
+        try:
+            sweep = run_on_ray(
+                profile, out.resolve(), address=args.ray or None, workers=args.workers,
+                threads=args.threads or 1,
+            )  # fmt: skip
+        except RayUnavailable as err:
+            out.rmdir()  # nothing ran
+            print(f"experiment: {err}", file=sys.stderr)
+            return 2
+        results = sweep.pop("results")
+    failed = sweep.get("failed", [])
+    # On Ray: which units failed, and where and when each task ran (its "schedule").
+    data = {**results_json(name, profile, results), **sweep}
+    (out / "results.json").write_text(json.dumps(data, indent=2))
+    if results:
+        report = write_report(out, name, profile, results, wall_s=time.monotonic() - started)
+        print(f"\n{report.read_text()}\nreport: {report}")
+    for unit in failed:
+        print(f"experiment: unit {unit['method']}_s{unit['seed']} failed: {unit['error']}",
+              file=sys.stderr)  # fmt: skip
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

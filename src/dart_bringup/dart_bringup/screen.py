@@ -130,7 +130,7 @@ class PolicyInTheLoop:
 
 
 def screen_methods(ids) -> list[Method]:
-    """The registered methods of `ids`; ConfigError for an unknown one."""
+    """The methods of `ids` (registered, or dart<alpha>); ConfigError for an unknown one."""
     return METHODS.select(ids)
 
 
@@ -263,7 +263,8 @@ def parser() -> argparse.ArgumentParser:
     add("--config", metavar="YAML", help="a YAML of profile fields laid over --profile")
     add("--seeds", type=int, nargs="+", help="experiment seeds (default: the profile's)")
     add("--methods", nargs="+", default=["bc", "dart3", "dart6"],
-        help=f"method ids, of {IN_PROCESS} (default bc dart3 dart6)")  # fmt: skip
+        help=f"method ids, of {IN_PROCESS} or dart<alpha> (DART at that alpha: dart0p5) "
+        "(default bc dart3 dart6)")  # fmt: skip
     add("--n0", type=int, help="clean demonstrations (default: the profile's demos_initial)")
     add("--n1", type=int, help="more, with the method's noise (default: demos_more)")
     add("--evaluations", type=int, help="evaluation starts (default: the profile's)")

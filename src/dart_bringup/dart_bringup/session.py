@@ -43,7 +43,7 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from std_msgs.msg import Float64MultiArray
 
-from dart_bringup.config import METHODS
+from dart_bringup.config import METHODS, ConfigError
 from dart_bringup.driver import run_graph
 from dart_bringup.graphs import STOP_FIRST, SessionSpec, session_graph
 from dart_bringup.launch import ChildDied, NodeSpec, free_domain
@@ -69,7 +69,8 @@ def parser() -> argparse.ArgumentParser:
         "console (the browser), simulated (the expert with a person's delays), algorithmic "
         "(default keyboard)")  # fmt: skip
     add("--mode", default="bc", help="the method: bc (no noise), dart3 (= dart), dart6, "
-        "isotropic (dart_bringup/config/methods.yaml; default bc)")  # fmt: skip
+        "isotropic (dart_bringup/config/methods.yaml), or DART at any alpha as dart<alpha> "
+        "(dart2, dart0p5; default bc)")  # fmt: skip
     add("--episodes", type=int, default=0, help="end after this many ended episodes (0: run "
         "until quit; default 0)")  # fmt: skip
     add("--train-after", type=int, default=10, help="episodes before the trainer fits and "
@@ -154,10 +155,12 @@ def _source_params(items) -> dict:
 def plan(args) -> dict:
     """Everything the session starts, from the arguments; SessionError when they do not fit."""
     method_id = ALIASES.get(args.mode, args.mode)
-    if method_id not in METHODS:
-        raise SessionError(f"--mode must be one of {METHODS.ids() + list(ALIASES)}; got "
-                           f"{args.mode!r}")  # fmt: skip
-    method = METHODS[method_id]
+    try:
+        method = METHODS[method_id]  # a registered method, or dart<alpha> (dart2: alpha 2)
+    except ConfigError:
+        known = METHODS.ids() + list(ALIASES)
+        raise SessionError(f"--mode must be one of {known} or dart<alpha> (dart2: DART at "
+                           f"alpha 2); got {args.mode!r}") from None  # fmt: skip
     if method.needs_policy:
         raise SessionError(f"--mode {args.mode}: DAgger needs a learned policy in the loop; "
                            "a supervisor session runs bc, dart3, dart6 or isotropic")  # fmt: skip
