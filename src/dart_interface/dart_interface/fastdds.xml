@@ -14,6 +14,14 @@
   held up a lockstep loop answered by images for 2.6-30 s per 15 steps, now 32-35 ms
   (benchmarks/stopped_reader.py).
   A graph split over hosts needs nothing else: across hosts the traffic goes by UDPv4 anyway.
+
+  Discovery: a participant announces itself 5 times, 100 ms apart, then every 3 s (Fast DDS's
+  defaults). When a graph's processes start together, some of them miss each other's first
+  announcements and find each other only at the next one, 3 s later: of 5 nodes started at
+  once, 2 were seen by a running node at 3.2 s, the others at 0.6-0.95 s. So every participant
+  here announces itself 20 times (2 s) at start, then every second: all 5 at 0.4-1.0 s. The
+  experiment's graphs waited 3.6-5.0 s per phase to connect before. benchmarks/discovery.py
+  measures it against Fast DDS's defaults.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -35,6 +43,15 @@
           <transport_id>dart_udpv4</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin>
+          <discovery_config>
+            <initialAnnouncements>
+              <count>20</count>
+              <period><sec>0</sec><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+            <leaseAnnouncement><sec>1</sec></leaseAnnouncement>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
   </profiles>
