@@ -57,6 +57,7 @@ def test_an_address_where_no_cluster_answers_is_refused_at_once():
         ("127.0.0.1:1", "--ray 127.0.0.1:1: no Ray cluster answers there"),
         ("localhost", "--ray 'localhost': ADDRESS must be HOST:PORT"),
         ("http://h:6379", "ADDRESS must be HOST:PORT"),
+        ("ray://h:10001", "Ray Client (ray://) needs ray[client]"),
     ]:
         with pytest.raises(RayUnavailable, match=message.replace("(", r"\(")):
             run_on_ray(load_profile("debug"), "/nonexistent", address=address)

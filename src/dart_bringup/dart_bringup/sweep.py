@@ -37,7 +37,7 @@ from dart_bringup.experiment import Experiment, SeedPhase, set_threads
 __all__ = ["RayUnavailable", "run_on_ray"]
 
 OBJECT_STORE_BYTES = 128 * 2**20  # rows and shared phases are small; Ray's floor is ~75 MiB
-ADDRESS = re.compile(r"(?:ray://)?(?P<host>[^:/\s]+):(?P<port>\d{1,5})")
+ADDRESS = re.compile(r"(?P<host>[^:/\s]+):(?P<port>\d{1,5})")
 CONNECT_TIMEOUT = 5.0  # s: Ray itself retries an address that does not answer for many minutes
 
 
@@ -78,14 +78,18 @@ def start_ray(address: str | None, workers: int | None):
 
 def _check_reachable(address: str) -> None:
     """RayUnavailable unless `address` is "auto" (the cluster `ray start` began on this host)
-    or HOST:PORT (ray://HOST:PORT for Ray Client) where something accepts a connection."""
+    or HOST:PORT where something accepts a connection. Not ray://: Ray Client needs
+    ray[client] (grpcio), which the project does not install."""
     if address == "auto":
         return
+    if address.startswith("ray://"):
+        raise RayUnavailable(f"--ray {address}: Ray Client (ray://) needs ray[client], not "
+                             f"installed here; give the head's GCS address, HOST:6379")  # fmt: skip
     match = ADDRESS.fullmatch(address)
     if not match:
         raise RayUnavailable(f"--ray {address!r}: ADDRESS must be HOST:PORT (a Ray head's GCS "
-                             f"port, 6379 unless `ray start --port` said otherwise), "
-                             f"ray://HOST:PORT or auto")  # fmt: skip
+                             f"port, 6379 unless `ray start --port` said otherwise) or "
+                             f"auto")  # fmt: skip
     try:
         socket.create_connection((match["host"], int(match["port"])), CONNECT_TIMEOUT).close()
     except OSError as err:
