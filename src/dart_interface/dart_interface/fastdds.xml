@@ -22,6 +22,14 @@
   here announces itself 20 times (2 s) at start, then every second: all 5 at 0.4-1.0 s. The
   experiment's graphs waited 3.6-5.0 s per phase to connect before. benchmarks/discovery.py
   measures it against Fast DDS's defaults.
+
+  Acknowledgements: a reliable reader acknowledges what it received when the writer's
+  heartbeat asks, and Fast DDS's writers send one every 3 s. So a node that waits at exit
+  until its last message is acknowledged (the teleop's zero label, wait_for_all_acked for
+  0.5 s) mostly waited the whole 0.5 s for nothing: 5 of 8 waits timed out against a live
+  reader, the others took 0.26-0.35 s. Writers here send a heartbeat every 100 ms: all 8
+  acknowledged in 0.11 s. A lost sample or fragment (which a reader can only NACK after a
+  heartbeat) is also resent sooner.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
@@ -54,5 +62,10 @@
         </builtin>
       </rtps>
     </participant>
+    <data_writer profile_name="dart_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
