@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseArray
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Image
 from stats import assert_covariance
@@ -439,6 +440,33 @@ def test_every_graph_builder_counts_its_own_listeners(tmp_path):
     # The labels: injector and recorder (and the console); in evaluation the recorder alone.
     assert label_listeners(dagger) == 2 and label_listeners(console) == 3
     assert label_listeners(evaluation_graph(session, seed=0, horizon=5, checkpoint="c")) == 1
+
+    # The sim's state (joint_states, objects): the recorder, and a teleop whose source labels
+    # from it; the console's person does not.
+    def state(specs):
+        return next(s.params["wait_for_state_subscribers"] for s in specs if s.executable == "sim")
+
+    assert state(collection_graph(session, **plain)) == 2 and state(evaluation) == 2
+    simulated = {**plain, "source": "simulated"}
+    assert state(collection_graph(session, **simulated)) == 2 and state(console) == 1
+
+
+def test_the_first_observation_waits_for_the_state_readers_too(domain, ros_context, tmp_path):
+    """An evaluation's labeller (the algorithmic source) reads joint_states and objects: the
+    first observation waits until each of those publishers has matched it too."""
+    params = {"lockstep": True, "autostart": True, "wait_for_state_subscribers": 1,
+              "image_width": 32, "image_height": 32}  # fmt: skip
+    with NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path):
+        probe = SimProbe(ros_context)  # reads joint_states, not objects: held
+        try:
+            probe.wait(lambda: probe.hears(names.IMAGE), 60, "the sim's camera")
+            probe.spin_for(2.0)
+            assert probe.statuses == {} and probe.images == {}
+            probe.node.create_subscription(PoseArray, names.OBJECTS, lambda _: None, 10)
+            probe.wait(lambda: 0 in probe.statuses, 30, "the first observation")
+            assert probe.statuses[0].step == 0
+        finally:
+            probe.destroy()
 
 
 def collect_one(tmp_path, name: str, sim_wait: int | None = None):

@@ -1,6 +1,7 @@
 """Experiment sweeps on Ray (dart_bringup.sweep): a failed unit or shared phase, and addresses
 that cannot be used, on a real local Ray. The experiment's own units on Ray: test_experiment.py."""
 
+import re
 import subprocess
 import sys
 import time
@@ -59,7 +60,7 @@ def test_an_address_where_no_cluster_answers_is_refused_at_once():
         ("http://h:6379", "ADDRESS must be HOST:PORT"),
         ("ray://h:10001", "Ray Client (ray://) needs ray[client]"),
     ]:
-        with pytest.raises(RayUnavailable, match=message.replace("(", r"\(")):
+        with pytest.raises(RayUnavailable, match=re.escape(message)):
             run_on_ray(load_profile("debug"), "/nonexistent", address=address)
 
 

@@ -53,6 +53,7 @@ STOP_FIRST = ("teleop", "policy", "injector", "sim")  # then the rest, newest fi
 CAMERA_READERS = ("recorder", "policy", "console")
 COMMAND_READERS = ("sim", "recorder", "console")
 LABEL_READERS = ("injector", "recorder", "console")
+STATE_SOURCES = ("algorithmic", "simulated")  # teleop sources that act on the sim's state
 ROBOT_READERS = ("recorder",)  # dart/robot/cmd_vel: and an injector in dagger mode
 
 
@@ -147,6 +148,18 @@ def image_listeners(specs: list[NodeSpec]) -> int:
     return sum(spec.executable in CAMERA_READERS for spec in specs)
 
 
+def state_listeners(specs: list[NodeSpec]) -> int:
+    """The nodes of `specs` that subscribe to the sim's joint_states and objects (the recorder,
+    and a teleop whose source labels from the sim's state): what the sim waits for. Without
+    it an evaluation's labeller missed its first observations (5 labels of episode 0 in one
+    fresh-clone CI run), so the robot loss was taken over fewer states."""
+    return sum(
+        spec.executable == "recorder"
+        or (spec.executable == "teleop" and spec.params.get("source") in STATE_SOURCES)
+        for spec in specs
+    )
+
+
 def command_listeners(specs: list[NodeSpec]) -> int:
     """The nodes of `specs` that subscribe to hsr/cmd_vel (the sim, the recorder, the
     console): what the injector waits for before it executes."""
@@ -177,11 +190,16 @@ def _matched(specs: list[NodeSpec]) -> list[NodeSpec]:
     the graph's own counts, where the caller did not set them."""
     waits = {"sim": image_listeners(specs), "injector": command_listeners(specs),
              "policy": policy_listeners(specs)}  # fmt: skip
-    return [
-        replace(spec, params={"wait_for_subscribers": waits[spec.executable], **spec.params})
-        if spec.executable in waits else spec
-        for spec in specs
-    ]  # fmt: skip
+    state = {"wait_for_state_subscribers": state_listeners(specs)}
+
+    def waiting(spec: NodeSpec) -> NodeSpec:
+        if spec.executable not in waits:
+            return spec
+        extra = state if spec.executable == "sim" else {}
+        return replace(spec, params={"wait_for_subscribers": waits[spec.executable], **extra,
+                                     **spec.params})  # fmt: skip
+
+    return [waiting(spec) for spec in specs]
 
 
 def recorded_topics(specs: list[NodeSpec]) -> tuple[str, ...]:

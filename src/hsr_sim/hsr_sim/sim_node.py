@@ -33,9 +33,10 @@ acknowledges on the writer's heartbeat. Real time stays keep-last 10.
 
 Sim time runs on across episodes, so stamps are unique and /clock never goes back.
 With wait_for_subscribers:=N an episode's first observation waits until the camera publisher
-has matched N subscriptions on its own side: DDS matches a reader and a writer each on its
-own, so a recorder that reports the sim's publishers matched may still miss what the sim
-sends before the sim has matched it.
+has matched N subscriptions on its own side (wait_for_state_subscribers: the joint_states and
+objects publishers, which an algorithmic supervisor labels from): DDS matches a reader and a
+writer each on its own, so a recorder that reports the sim's publishers matched may still miss
+what the sim sends before the sim has matched it.
 """
 
 import math
@@ -83,6 +84,10 @@ PARAMS = (
               "an episode's first observation waits (at most 10 s) until the camera publisher "
               "has matched this many subscriptions itself (a recorder that sees the sim may "
               "not be seen by it yet: DDS matches each side on its own)", low=0, high=1000),
+    ParamSpec("wait_for_state_subscribers", 0,
+              "the same wait for the joint_states and objects publishers (the recorder, and "
+              "an algorithmic or simulated supervisor, which labels from them)", low=0,
+              high=1000),
 )  # fmt: skip
 
 
@@ -190,14 +195,19 @@ class Sim(Node):
         wait_for_subscribers subscriptions (or MATCH_TIMEOUT passed); True once it is out."""
         if self.held_since is None:
             return True
-        wanted = self.get_parameter("wait_for_subscribers").value
-        matched = self.image_pub.get_subscription_count()
+        image = self.get_parameter("wait_for_subscribers").value
+        state = self.get_parameter("wait_for_state_subscribers").value
+        short = [(name, pub.get_subscription_count(), wanted) for name, pub, wanted in (
+            ("wait_for_subscribers", self.image_pub, image),
+            ("wait_for_state_subscribers", self.joints_pub, state),
+            ("wait_for_state_subscribers", self.objects_pub, state),
+        ) if pub.get_subscription_count() < wanted]  # fmt: skip
         late = time.monotonic() - self.held_since > MATCH_TIMEOUT
-        if matched < wanted and not late:
+        if short and not late:
             return False
-        if matched < wanted:
+        for name, matched, wanted in short:
             self.get_logger().warning(f"episode {self.episode}: only {matched} of "
-                                      f"wait_for_subscribers={wanted} subscriptions matched "
+                                      f"{name}={wanted} subscriptions matched "
                                       f"after {MATCH_TIMEOUT:g} s; starting anyway")  # fmt: skip
         self.held_since = None
         self.publish_observation()
