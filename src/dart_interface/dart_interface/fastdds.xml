@@ -26,8 +26,8 @@
   Acknowledgements: a reliable reader acknowledges what it received when the writer's
   heartbeat asks, and Fast DDS's writers send one every 3 s. So a node that waits at exit
   until its last message is acknowledged (the teleop's zero label, wait_for_all_acked for
-  0.5 s) mostly waited the whole 0.5 s for nothing: 5 of 8 waits timed out against a live
-  reader, the others took 0.26-0.35 s. Writers here send a heartbeat every 100 ms: all 8
+  0.5 s) mostly waited the whole 0.5 s for nothing: against a live reader, 5 of 8 waits ran
+  out a 2 s limit, the others took 0.26-0.35 s. Writers here send a heartbeat every 100 ms: all 8
   acknowledged in 0.11 s. A lost sample or fragment (which a reader can only NACK after a
   heartbeat) is also resent sooner.
 -->

@@ -197,11 +197,11 @@ class Sim(Node):
             return True
         image = self.get_parameter("wait_for_subscribers").value
         state = self.get_parameter("wait_for_state_subscribers").value
-        short = [(name, pub.get_subscription_count(), wanted) for name, pub, wanted in (
-            ("wait_for_subscribers", self.image_pub, image),
-            ("wait_for_state_subscribers", self.joints_pub, state),
-            ("wait_for_state_subscribers", self.objects_pub, state),
-        ) if pub.get_subscription_count() < wanted]  # fmt: skip
+        counts = [("wait_for_subscribers", self.image_pub.get_subscription_count(), image),
+                  ("wait_for_state_subscribers", self.joints_pub.get_subscription_count(), state),
+                  ("wait_for_state_subscribers", self.objects_pub.get_subscription_count(),
+                   state)]  # fmt: skip
+        short = [(name, matched, wanted) for name, matched, wanted in counts if matched < wanted]
         late = time.monotonic() - self.held_since > MATCH_TIMEOUT
         if short and not late:
             return False
