@@ -395,6 +395,42 @@ def test_a_resumed_session_numbers_its_episodes_on(domain, ros_context, tmp_path
         assert len(bag["/hsr/head_camera/image_raw"]) == entry["steps"] + 1 == 7
 
 
+def test_an_injector_found_after_the_episode_opened_still_gives_its_sigma(
+    domain, ros_context, tmp_path
+):
+    """Episode 0 opens before the recorder knows any injector (as in a graph whose first
+    reset comes before discovery matched the injector's parameter service): the injector
+    that comes later is asked, and its mode and Sigma go into episode 0's record."""
+    data, flat = tmp_path / "data", [float(v) for v in SIGMA.ravel()]
+    manifest = data / "s" / "manifest.json"
+    recorder = NodeProcess("dart_teleop", "recorder", {"data_dir": str(data), "session": "s"},
+                           domain=domain, log_dir=tmp_path)  # fmt: skip
+    sim = NodeProcess("hsr_sim", "sim", {"autostart": False, "seed": 41}, domain=domain,
+                      log_dir=tmp_path)  # fmt: skip
+    nodes, probe = [recorder, sim], SimProbe(ros_context)
+
+    def episode0():
+        episodes = json.loads(manifest.read_text())["episodes"] if manifest.exists() else []
+        return episodes[0] if episodes else None
+
+    try:
+        probe.wait_recorder(timeout=60)
+        probe.reset()
+        probe.wait(lambda: episode0() is not None, 20, "episode 0 to open")
+        probe.spin_for(1.0)  # asked again every flush period: still nobody to answer
+        assert (episode0()["mode"], episode0()["sigma"]) == ("unknown", None)
+        nodes.append(NodeProcess("dart_teleop", "injector", {"mode": "gaussian", "sigma": flat},
+                                 domain=domain, log_dir=tmp_path))  # fmt: skip
+        probe.wait(lambda: episode0()["mode"] == "gaussian", 60, "the injector's answer")
+        assert episode0()["sigma"] == flat and episode0()["status"] == "recording"
+    finally:
+        probe.destroy()
+        codes = [node.stop() for node in reversed(nodes)]
+    assert codes == [0, 0, 0], [node.log() for node in nodes]
+    closed = read_manifest(data / "s").episodes[0]  # closed at shut-down, the answer kept
+    assert (closed.mode, closed.sigma, closed.status) == ("gaussian", flat, "complete")
+
+
 def test_the_first_observation_waits_for_the_sims_own_matches(domain, ros_context, tmp_path):
     params = {"lockstep": True, "autostart": True, "wait_for_subscribers": 2,
               "image_width": 32, "image_height": 32}  # fmt: skip

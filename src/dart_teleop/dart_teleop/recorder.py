@@ -89,6 +89,7 @@ TOPICS = {
     names.OBJECTS: (PoseArray, "geometry_msgs/msg/PoseArray", DEEP),
 }
 STATUS_PERIOD = 0.1  # s between checks of the matched publishers
+INJECTOR_ANSWER_TIMEOUT = 2.0  # s after which an unanswered parameter query is asked again
 SESSION_NAME = re.compile(r"[A-Za-z0-9._-]+")  # one directory name, nothing that climbs out
 
 
@@ -169,6 +170,8 @@ class Recorder(Node):
         self.last_status = None  # the RecorderStatus last published
         self.publish_status()
         self.injector_params = self.create_client(GetParameters, "injector/get_parameters")
+        self.unasked: list[EpisodeRecord] = []  # opened since the injector last answered
+        self.injector_query = None  # (future, time sent) of the question in flight
         self.create_service(SetBool, names.RECORDER_PAUSE, self.pause_callback)
         self.create_service(Trigger, names.RECORDER_DISCARD, self.discard_callback)
         self.create_timer(self.flush_period, self.housekeeping_callback)
@@ -371,6 +374,7 @@ class Recorder(Node):
 
     def housekeeping_callback(self) -> None:
         self.router.tick()
+        self._query_injector()
         try:
             for bag in self.bags.values():
                 bag.flush()
@@ -409,16 +413,42 @@ class Recorder(Node):
         return response
 
     def _ask_injector(self, record: EpisodeRecord) -> None:
-        """Note the injector's mode and Sigma in the manifest (when an injector answers)."""
+        """Note the injector's mode and Sigma in the manifest, once an injector answers.
+
+        The record keeps the last answer until then. An injector this recorder has not
+        discovered yet (a graph's first episode can open before its service is matched) or
+        whose answer is lost is asked again on every flush period, and the answer goes to
+        every record opened since the last one.
+        """
+        self.unasked.append(record)
+        self._query_injector()
+
+    def _query_injector(self) -> None:
+        if not self.unasked:
+            return
+        if self.injector_query is not None:
+            future, sent = self.injector_query
+            if time.monotonic() - sent < INJECTOR_ANSWER_TIMEOUT:
+                return
+            self.injector_params.remove_pending_request(future)  # lost: ask again
+            self.injector_query = None
         if not self.injector_params.service_is_ready():
             return
         future = self.injector_params.call_async(GetParameters.Request(names=["mode", "sigma"]))
+        self.injector_query = (future, time.monotonic())
 
         def done(f):
+            if self.injector_query is None or self.injector_query[0] is not f:
+                return  # an answer given up on
+            self.injector_query = None
+            if f.cancelled() or f.result() is None:
+                return
             mode, sigma = (parameter_value_to_python(v) for v in f.result().values)
             self.mode, self.sigma_param = mode, list(sigma)
-            record.mode, record.sigma = self.mode, self.sigma_param
-            self.save(record)
+            records, self.unasked = self.unasked, []
+            for record in records:
+                record.mode, record.sigma = self.mode, self.sigma_param
+                self.save(record)
 
         future.add_done_callback(done)
 
