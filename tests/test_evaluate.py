@@ -64,6 +64,9 @@ def test_in_process_evaluation_gives_the_graphs_outcomes(tmp_path, checkpoint):
         recorded = data.executed[data.episode == k]
         assert len(recorded) == len(commands), k
         np.testing.assert_allclose(recorded, np.asarray(commands), rtol=0, atol=1e-12)
+    # Every state the policy met is labelled: the sim steps only once the labeller beside the
+    # policy has labelled it (lockstep_labels), so the robot loss is over the same states.
+    assert data.report.total["images_without_label"] == 0, data.report.summary()
     assert local.robot_loss == pytest.approx(graph["robot_loss"], rel=1e-9)
     policy_log = next(tmp_path.rglob("policy.log")).read_text()
     assert "hsr/cmd_vel: wait_for_subscribers=2 matched" in policy_log, policy_log

@@ -84,19 +84,17 @@ def test_debug_experiment_writes_the_report(sequential):
 
 
 def numbers(row: dict) -> dict:
-    """A results row without what differs from run to run: the wall times, and in the graph's
-    evaluation (the debug profile's) the robot loss. Its labels come from the teleop beside
-    the policy, which does not gate the lockstep sim: under load it labels fewer of the states
-    (27 and 34 of 41 in one fresh-clone CI run, against 41), while the successes, steps and
-    everything else stay the same. The in-process evaluation (quick, paper) labels every state:
-    there the whole row is the same (docs/results/ray_sweep)."""
-    return {k: v for k, v in row.items() if "wall" not in k and k != "robot_loss"}
+    """A results row without what differs from run to run: the wall times. The graph's
+    evaluation (the debug profile's) robot loss is compared too: its sim steps only once the
+    labeller beside the policy has labelled the state (lockstep_labels). Before, the labeller
+    did not gate the sim and under load labelled fewer of the states (27 and 34 of 41 in one
+    fresh-clone CI run), so that loss differed between the two runs."""
+    return {k: v for k, v in row.items() if "wall" not in k}
 
 
 def test_units_as_ray_tasks_give_the_sequential_rows(sequential, tmp_path):
     """Two local Ray workers run the units side by side, each on its own ROS_DOMAIN_ID; an
-    alpha sweep's DART (alpha=3) and (alpha=6) are the registered methods' rows (all but the
-    graph evaluation's robot loss: see numbers)."""
+    alpha sweep's DART (alpha=3) and (alpha=6) are the registered methods' rows."""
     out = tmp_path / "ray"
     run = experiment(out, "--ray", "--workers", "2", "--methods", "bc", "dagger",
                      "--alphas", "3", "6")  # fmt: skip

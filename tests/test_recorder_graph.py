@@ -473,9 +473,12 @@ def test_every_graph_builder_counts_its_own_listeners(tmp_path):
     assert waits(console) == {"sim": 2, "injector": 3}
     assert waits(session_graph(session, **human, sim={"wait_for_subscribers": 0})) == {
         "sim": 0, "injector": 2}  # the caller's value wins  # fmt: skip
-    # The labels: injector and recorder (and the console); in evaluation the recorder alone.
+    # The labels: injector and recorder (and the console); in evaluation the recorder and the
+    # sim, which steps only once a state is labelled.
     assert label_listeners(dagger) == 2 and label_listeners(console) == 3
-    assert label_listeners(evaluation_graph(session, seed=0, horizon=5, checkpoint="c")) == 1
+    assert label_listeners(evaluation) == 2
+    assert [s.params.get("lockstep_labels") for s in evaluation if s.executable == "sim"] == [True]
+    assert not any(s.params.get("lockstep_labels") for s in dagger)
 
     # The sim's state (joint_states, objects): the recorder, and a teleop whose source labels
     # from it; the console's person does not.

@@ -57,6 +57,49 @@ def test_lockstep_steps_only_on_the_command_of_the_current_observation(sim):
     assert sim.observation.step == 1 and sim.ignored_commands == 2
 
 
+def test_lockstep_labels_steps_once_command_and_label_of_the_observation_came(ros_context):
+    """An evaluation's sim (lockstep_labels) waits for the labeller too, in either order; an
+    old label does not count, and the watchdog names what is missing."""
+    node = Sim(context=ros_context, parameter_overrides=[
+        Parameter("seed", value=40), Parameter("image_width", value=32),
+        Parameter("image_height", value=32), Parameter("lockstep_labels", value=True),
+        Parameter("watchdog_timeout", value=0.01)])  # fmt: skip
+    try:
+        first = node.stamp
+        node.command_callback(command(node, [0.1, 0.0, 0.0]))  # the command first: held
+        assert node.observation.step == 0
+        node.waiting_since -= 1.0  # as if the label were late by a second
+        node.resend_callback()
+        assert node.watchdog_tripped
+        message = node._episode_status().message
+        assert message.startswith("no label on /dart/supervisor/cmd_vel for 0.01 s"), message
+        node.label_callback(command(node, [0.0, 0.0, 0.0], stamp=(first[0] + 7, 0)))  # not ours
+        assert node.observation.step == 0
+        node.label_callback(command(node, [0.0, 0.0, 0.0]))  # the label: the held one steps
+        assert node.observation.step == 1 and not node.watchdog_tripped
+        node.label_callback(command(node, [0.0, 0.0, 0.0], stamp=first))  # an old label
+        assert node.observation.step == 1 and not node.labelled
+        node.label_callback(command(node, [0.0, 0.0, 0.0]))  # the label first, then
+        assert node.observation.step == 1
+        node.command_callback(command(node, [0.1, 0.0, 0.0]))
+        assert node.observation.step == 2
+        node.waiting_since -= 1.0
+        node.resend_callback()  # nothing came for step 2
+        message = node._episode_status().message
+        assert message.startswith("no command on /hsr/cmd_vel and no label on "
+                                  "/dart/supervisor/cmd_vel for 0.01 s"), message  # fmt: skip
+    finally:
+        node.env.close()
+        node.destroy_node()
+
+
+def test_without_lockstep_labels_the_sim_does_not_listen_to_labels(sim):
+    topics = {t for t, _ in sim.get_subscriber_names_and_types_by_node("sim", "/")}
+    assert "/dart/supervisor/cmd_vel" not in topics and "/hsr/cmd_vel" in topics
+    sim.command_callback(command(sim, [0.1, 0.0, 0.0]))
+    assert sim.observation.step == 1
+
+
 def test_reset_counts_seeds_up_and_time_never_goes_back(sim):
     sim.command_callback(command(sim, [0.0, 0.0, 0.0]))
     before = sim.stamp

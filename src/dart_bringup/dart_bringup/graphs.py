@@ -119,11 +119,13 @@ def evaluation_graph(
 ) -> list[NodeSpec]:
     """The policy alone drives the sim; the teleop's labels on its states (the algorithmic
     source with `labeller`'s parameters, e.g. top_speed) are recorded beside its commands (the
-    loss on the robot's own distribution)."""
+    loss on the robot's own distribution). The sim steps once it has both the policy's command
+    and the label of a state (lockstep_labels), so every state is labelled whatever the load."""
     policy = {"checkpoint": checkpoint, "output": names.EXECUTED_CMD}
+    sim = _sim(seed, horizon)
     return _matched([
         session.recorder(),
-        _sim(seed, horizon),
+        replace(sim, params={**sim.params, "lockstep_labels": True}),
         _teleop("algorithmic", labeller),
         NodeSpec("dart_trainer", "policy", policy),
     ])  # fmt: skip
@@ -168,8 +170,13 @@ def command_listeners(specs: list[NodeSpec]) -> int:
 
 def label_listeners(specs: list[NodeSpec]) -> int:
     """The nodes of `specs` that subscribe to the teleop's labels (the injector, the recorder,
-    the console): what its status's `listeners` must reach before the first reset."""
-    return sum(spec.executable in LABEL_READERS for spec in specs)
+    the console, and a sim with lockstep_labels): what its status's `listeners` must reach
+    before the first reset."""
+    return sum(
+        spec.executable in LABEL_READERS
+        or (spec.executable == "sim" and spec.params.get("lockstep_labels", False))
+        for spec in specs
+    )
 
 
 def policy_listeners(specs: list[NodeSpec]) -> int:

@@ -12,8 +12,8 @@ host), DDS kept on the host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
 
 Each task holds `threads` of Ray's CPUs and runs torch and the nodes it starts with that many
 threads (experiment.set_threads): its rows are those of the sequential run with the same
-`--threads`, bit for bit with the in-process evaluation; with the graph's, all but the robot
-loss, whose labeller does not gate the lockstep sim (tests/test_experiment.py). The thread
+`--threads`, bit for bit, with the in-process evaluation and with the graph's, whose sim
+waits for the labeller's label of every state (tests/test_experiment.py). The thread
 count changes floating-point sums, so another count gives other digits (and, through DAgger's
 rollouts, other episodes).
 

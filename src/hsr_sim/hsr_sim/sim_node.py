@@ -7,9 +7,14 @@
   pub  hsr/objects                   PoseArray in `world`, goal first (param object_names)
   pub  hsr/episode                   DiagnosticStatus, latched: episode, seed, step, done, ...
   sub  hsr/cmd_vel                   TwistStamped [vx, vy, wz] in the base frame
+  sub  dart/supervisor/cmd_vel       TwistStamped, only with lockstep_labels:=true (stamps only)
   srv  hsr/reset                     Trigger: start the next episode (the reply names its seed)
 
 lockstep:=true  publish observation k, wait for the command stamped k, step, publish k+1.
+                With lockstep_labels:=true also for the label stamped k on
+                dart/supervisor/cmd_vel (its value is not used): in an evaluation the policy
+                drives and a labeller labels the same states; without the wait a loaded
+                labeller skipped states, so the robot loss depended on the load.
 lockstep:=false step at control_rate_hz on wall time with the latest command; a zero command
                 after watchdog_timeout seconds without a new one.
 
@@ -74,6 +79,10 @@ PARAMS = (
               read_only=True),
     ParamSpec("horizon", 150, "steps after which an episode ends", low=1, high=100_000),
     ParamSpec("lockstep", True, "wait for the command of each observation", read_only=True),
+    ParamSpec("lockstep_labels", False,
+              "lockstep also waits for the label of each observation on "
+              "dart/supervisor/cmd_vel (an evaluation, whose labeller beside the policy must "
+              "label every state)", read_only=True),
     ParamSpec("watchdog_timeout", 0.5,
               "real time: seconds without a command before the base is stopped",
               low=0.01, high=10.0),
@@ -147,6 +156,16 @@ class Sim(Node):
             TwistStamped, names.EXECUTED_CMD, self.command_callback, qos.COMMAND_QOS
         )
         self.cmd_topic = command_sub.topic_name
+        # lockstep_labels: the command of the awaited observation (held until its label
+        # came) and whether that label came.
+        self.wait_label = self.lockstep and p["lockstep_labels"]
+        self.held_action, self.labelled = None, False
+        self.label_topic = None
+        if self.wait_label:
+            label_sub = self.create_subscription(
+                TwistStamped, names.SUPERVISOR_CMD, self.label_callback, qos.COMMAND_QOS
+            )
+            self.label_topic = label_sub.topic_name
         self.create_service(Trigger, names.RESET, self.reset_callback)
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
@@ -185,6 +204,7 @@ class Sim(Node):
         self.info = self.env.info
         self.running = True
         self.command = np.zeros(3)
+        self.held_action, self.labelled = None, False
         self.watchdog_tripped = False
         self.get_logger().info(f"episode {self.episode} seed {self.seed}")
         self.held_since = time.monotonic()
@@ -229,8 +249,21 @@ class Sim(Node):
         if not self.running or held or stamp_key(msg.header) != self.stamp:
             self.ignored_commands += 1  # an answer to an older observation, or no episode
             return
+        if self.wait_label and not self.labelled:
+            self.held_action = action  # steps once the label of this observation comes
+            return
         self.watchdog_tripped = False
         self.step(action)
+
+    def label_callback(self, msg: TwistStamped) -> None:
+        """lockstep_labels: the label of the awaited observation lets its command step."""
+        held = self.held_since is not None
+        if not self.running or held or stamp_key(msg.header) != self.stamp or self.labelled:
+            return  # another observation's label, a resend's second one, or no episode
+        self.labelled = True
+        if self.held_action is not None:
+            self.watchdog_tripped = False
+            self.step(self.held_action)
 
     def control_callback(self) -> None:
         """Real time: one step per period with the latest command, zero once it is stale."""
@@ -253,13 +286,23 @@ class Sim(Node):
         if not self.watchdog_tripped and now - self.waiting_since > timeout:
             self.watchdog_tripped = True  # the next resend's hsr/episode carries it
             self.get_logger().warning(
-                f"lockstep: no command on {self.cmd_topic} for step {self.info['step']} within "
+                f"lockstep: no {self._awaited()} for step {self.info['step']} within "
                 f"watchdog_timeout ({timeout:g} s): the base stays stopped until one comes"
             )
         if now - self.last_publish > RESEND_PERIOD:
             self.publish_observation(resend=True)
 
+    def _awaited(self) -> str:
+        """What lockstep still waits for, in words: the command, the label, or both."""
+        missing = []
+        if self.held_action is None:
+            missing.append(f"command on {self.cmd_topic}")
+        if self.wait_label and not self.labelled:
+            missing.append(f"label on {self.label_topic}")
+        return " and no ".join(missing)
+
     def step(self, action: np.ndarray) -> None:
+        self.held_action, self.labelled = None, False
         self.observation, self.info = self.env.step(action)
         if self.info["done"]:
             self.running = False
@@ -331,7 +374,7 @@ class Sim(Node):
             timeout = self.get_parameter("watchdog_timeout").value
             msg.level = DiagnosticStatus.WARN
             msg.message = (
-                f"no command on {self.cmd_topic} for {timeout:g} s: "
+                f"no {self._awaited()} for {timeout:g} s: "
                 + ("the base stays stopped (lockstep steps only on a command)"
                    if self.lockstep else "the base is stopped (zero command)")
             )  # fmt: skip
