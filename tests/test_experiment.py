@@ -2,11 +2,15 @@
 units as Ray tasks give the same rows."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
+from ports import free_port
 
 pytestmark = pytest.mark.graph
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,6 +129,58 @@ def test_units_as_ray_tasks_give_the_sequential_rows(sequential, tmp_path):
     report = (out / "report.md").read_text()
     for label in ("BC", "DAgger", "DART (alpha=3)", "DART (alpha=6)"):
         assert f"| {label} | 5 | " in report
+
+
+def ray_node(log: Path, *args: str) -> subprocess.Popen:
+    """`ray start --block ...` in a process group of its own (SIGKILL to the group stops the
+    node and everything it started, and nothing else: `ray stop` would stop every Ray here)."""
+    command = [str(Path(sys.executable).with_name("ray")), "start", "--block", "--num-cpus=1",
+               "--disable-usage-stats", *args]  # fmt: skip
+    return subprocess.Popen(command, stdout=log.open("w"), stderr=subprocess.STDOUT,
+                            start_new_session=True)  # fmt: skip
+
+
+def wait_for_line(log: Path, line: str, timeout: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout
+    while line not in log.read_text():
+        assert time.monotonic() < deadline, log.read_text()[-3000:]
+        time.sleep(0.5)
+
+
+def test_units_on_a_two_node_cluster_joined_by_address(sequential, tmp_path):
+    """`--ray HOST:PORT` joins a cluster that `ray start` made (a head and a second node, one
+    CPU each, started from this environment as README says): the units run in both nodes'
+    workers and give the sequential rows."""
+    port, nodes = free_port(), []
+    try:
+        nodes.append(ray_node(tmp_path / "head.log", "--head", f"--port={port}",
+                              "--include-dashboard=false"))  # fmt: skip
+        wait_for_line(tmp_path / "head.log", "Ray runtime started")
+        nodes.append(ray_node(tmp_path / "node2.log", f"--address=127.0.0.1:{port}"))
+        wait_for_line(tmp_path / "node2.log", "Ray runtime started")
+        out = tmp_path / "cluster"
+        run = experiment(out, "--ray", f"127.0.0.1:{port}", "--methods", "bc", "dart3")
+    finally:
+        for node in reversed(nodes):
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait(30)
+        current = Path("/tmp/ray/ray_current_cluster")  # what `ray start` left for ray.init
+        if current.exists() and current.read_text().strip().endswith(f":{port}"):
+            current.unlink()
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    assert "ray: 2 CPUs, 1 a task" in run.stdout and "ray: 2/2 units done" in run.stdout
+    data = json.loads((out / "results.json").read_text())
+    reference = {
+        r["method_id"]: r
+        for r in json.loads((sequential[0] / "results.json").read_text())["results"]
+    }
+    assert [r["method_id"] for r in data["results"]] == ["bc", "dart3"] and not data["failed"]
+    for row in data["results"]:
+        assert numbers(row) == numbers(reference[row["method_id"]]), row["method_id"]
+    units = {e["unit"]: e for e in data["schedule"]}
+    assert set(units) == {"shared_s0", "bc_s0", "dart3_s0"}
+    # Both units start once the shared phase is done, one CPU each: one on each node.
+    assert units["bc_s0"]["node"] != units["dart3_s0"]["node"], data["schedule"]
 
 
 def test_report_merges_runs_of_several_seeds(tmp_path):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 import rclpy
+from ports import free_port
 from rclpy.serialization import deserialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from sensor_msgs.msg import Image
@@ -41,12 +42,6 @@ SIM = {"lockstep": False, "image_width": 32, "image_height": 32, "control_rate_h
        "horizon": 100000}  # fmt: skip
 EXTRA = "dart_test/extra"  # outside the contract: bridged once the graph shows its type
 SIGMA = [0.01, 0.0, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0, 0.03]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def frame(data: bytes) -> tuple[int, int, bytes]:

@@ -29,7 +29,10 @@ def unit(profile, out, method_id, shared, threads):
     return {"method_id": method_id, "seed": shared["seed"], "threads": threads}
 
 
-def test_a_failed_unit_is_reported_and_the_others_go_on(tmp_path):
+def test_a_failed_unit_is_reported_and_the_others_go_on(tmp_path, monkeypatch):
+    # Without an address the sweep starts its own Ray, even where the environment names a
+    # cluster (as a killed `ray start` leaves one named in /tmp/ray/ray_current_cluster).
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")
     profile = load_profile("debug").override({"seeds": [0, 1, 2],
                                               "methods": ["bc", "dart3", "dagger"]})  # fmt: skip
     lines = []

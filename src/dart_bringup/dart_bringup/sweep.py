@@ -67,8 +67,11 @@ def start_ray(address: str | None, workers: int | None):
     os.environ.setdefault("RAY_COLOR_PREFIX", "0")  # workers' lines in plain text in logs
     options = {"include_dashboard": False, "log_to_driver": True}
     if address is None:
-        ray.init(num_cpus=workers or os.cpu_count(), object_store_memory=OBJECT_STORE_BYTES,
-                 **options)  # fmt: skip
+        # "local": a new instance even where `ray start` left a cluster (or its stale
+        # /tmp/ray/ray_current_cluster) or RAY_ADDRESS names one; a plain ray.init() would
+        # join it, and refuse num_cpus there.
+        ray.init(address="local", num_cpus=workers or os.cpu_count(),
+                 object_store_memory=OBJECT_STORE_BYTES, **options)  # fmt: skip
         return ray
     _check_reachable(address)
     try:
@@ -101,8 +104,13 @@ def _check_reachable(address: str) -> None:
 
 
 def _timed(name: str, fn, *args):
-    """fn(*args) as the task `name`, with where and when it ran: (value, schedule entry)."""
-    entry = {"unit": name, "host": socket.gethostname(), "pid": os.getpid(), "start": time.time()}
+    """fn(*args) as the task `name`, with where and when it ran: (value, schedule entry).
+    `node` is the Ray node's id (several nodes can share a host)."""
+    import ray
+
+    node = ray.get_runtime_context().get_node_id()
+    entry = {"unit": name, "host": socket.gethostname(), "node": node, "pid": os.getpid(),
+             "start": time.time()}  # fmt: skip
     value = fn(*args)
     return value, {**entry, "end": time.time()}
 
@@ -117,7 +125,7 @@ def run_on_ray(
     threads: int = 1, log=print, shared_phase=_shared_phase, unit=_unit,
 ) -> dict:  # fmt: skip
     """Every unit of `profile` as a Ray task: {"results": the rows in the sequential run's
-    order, "failed": [{seed, method, error}], "schedule": [{unit, host, pid, start, end}] of
+    order, "failed": [{seed, method, error}], "schedule": [{unit, host, node, pid, start, end}] of
     the tasks that ended}. `shared_phase(profile, out, seed, threads)` and `unit(profile, out,
     method_id, shared, threads)` are the tasks (the experiment's)."""
     ray = start_ray(address, workers)
