@@ -7,6 +7,8 @@
 
 Each node runs through `ros2 run` in its own session (process group), logging to a file, and
 is stopped with SIGINT, then SIGTERM, then SIGKILL, so that no process outlives its owner.
+A node that exits with a non-zero code (killed, crashed) may leave its Fast DDS segment in
+/dev/shm (32 MiB of RAM): the launcher removes such zombies then (dart_bringup.shm).
 A launcher that is itself SIGKILLed cannot stop anything, so every node also dies with it:
 a small preexec sets prctl(PR_SET_PDEATHSIG, SIGTERM) in the child (kept across the exec of
 `ros2 run` and of the node; SIGTERM so that the node still shuts down cleanly and the
@@ -43,6 +45,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from dart_bringup.shm import clean_zombie_segments
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "dart_teleop-ros-domains"
 DOMAIN_IDS = range(1, 101)  # valid with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
@@ -230,7 +234,10 @@ class Process:
                 self.process.wait(timeout)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(self.process.pid, signal.SIGKILL)  # any child it left behind
-        return self.process.wait()
+        code = self.process.wait()
+        if code != 0:  # killed, or crashed: its DDS segment may be left in /dev/shm
+            clean_zombie_segments()
+        return code
 
 
 def node_command(package, executable, params=None, remaps=None, args=()) -> list[str]:
@@ -366,6 +373,8 @@ class Graph:
                 raise ChildDied(f"{name} exited with code {code}{again}:\n{tail}")
             if decision == "wait":
                 continue
+            if code != 0:
+                clean_zombie_segments()  # what the dead one left in /dev/shm (shm.py)
             self.restarts[name] += 1
             del self.exits[name]
             limit = self.specs[name].respawn_max_retries

@@ -1,0 +1,66 @@
+"""Zombie Fast DDS segments and ports: a killed node's are removed by the launcher, a living
+one's kept."""
+
+import fcntl
+import os
+import signal
+import time
+
+import pytest
+
+from dart_bringup.launch import NodeProcess
+from dart_bringup.shm import SHM_DIR, clean_zombie_segments
+
+SEGMENT = "fastrtps_0123456789abcdef"
+
+
+def make_segment(directory, name: str, age: float) -> None:
+    (directory / name).write_bytes(b"\0" * 64)
+    lock = directory / f"{name}_el"
+    lock.touch()
+    os.utime(lock, (time.time() - age, time.time() - age))
+
+
+def test_only_old_unlocked_segments_are_removed(tmp_path):
+    make_segment(tmp_path, SEGMENT, age=60)  # its owner is dead: removed
+    make_segment(tmp_path, "fastrtps_00000000000000aa", age=60)  # held below: kept
+    make_segment(tmp_path, "fastrtps_00000000000000bb", age=0)  # just made: kept
+    make_segment(tmp_path, "fastrtps_port7411", age=60)  # a dead participant's port
+    (tmp_path / "sem.fastrtps_port7411_mutex").touch()
+    (tmp_path / "fastrtps_port7413").touch()  # a port without its lock file: not touched
+    (tmp_path / "other_el").touch()
+    with open(tmp_path / "fastrtps_00000000000000aa_el", "rb") as held:
+        fcntl.flock(held, fcntl.LOCK_SH)  # as a living participant holds it
+        assert sorted(clean_zombie_segments(tmp_path)) == [SEGMENT, "fastrtps_port7411"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "fastrtps_00000000000000aa", "fastrtps_00000000000000aa_el",
+        "fastrtps_00000000000000bb", "fastrtps_00000000000000bb_el",
+        "fastrtps_port7413", "other_el",
+    ]  # fmt: skip
+    assert clean_zombie_segments(tmp_path / "missing") == []
+
+
+def segments() -> set[str]:
+    return {n for n in os.listdir(SHM_DIR) if n.startswith("fastrtps_") and n.endswith("_el")}
+
+
+@pytest.mark.graph
+@pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm on this system")
+def test_a_sigkilled_nodes_segment_is_removed_when_it_is_stopped(domain, ros_context, tmp_path):
+    before = segments()
+    node = NodeProcess("hsr_sim", "sim", {"image_width": 16, "image_height": 16},
+                       domain=domain, log_dir=tmp_path)  # fmt: skip
+    assert node.wait_for_log("lockstep=", 60), node.log()
+    deadline = time.monotonic() + 30
+    while not (segments() - before) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    own = segments() - before
+    assert own, "the sim made no shared-memory segment"
+    time.sleep(2.5)  # older than clean_zombie_segments' min_age
+    os.killpg(node.pid, signal.SIGKILL)  # no clean shutdown: its files stay ...
+    node.process.wait(30)
+    assert own <= segments()
+    assert node.stop() == -signal.SIGKILL  # ... until the launcher sees it was killed
+    assert not own & segments(), own & segments()
+    # This process's participant (ros_context's) lives: its segment is still there.
+    assert before <= segments(), before - segments()
