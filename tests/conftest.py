@@ -3,6 +3,7 @@
 import pytest
 
 from dart_bringup.launch import free_domain
+from dart_bringup.shm import clean_zombie_segments
 
 
 @pytest.fixture
@@ -20,3 +21,9 @@ def ros_context(domain):
     rclpy.init(context=context, domain_id=domain)
     yield context
     context.try_shutdown()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The tests kill nodes on purpose, some outside the launcher: remove the shared memory
+    they left (dart_bringup.shm), which would otherwise stay in RAM until reboot."""
+    clean_zombie_segments()
