@@ -240,6 +240,22 @@ def test_the_cli_writes_raw_results_a_summary_and_a_figure(tmp_path):
     assert main(args) == 0  # existing seeds are kept, the figure redrawn
 
 
+def test_each_environment_defaults_to_the_papers_size():
+    """Appendix: 20 iterations (evaluations 5, 10, 15, 20; updates 2, 8); Humanoid 200, with
+    evaluations 50, 100, 150, 200 and DAgger-B and DART retrained after 50 supervisor
+    demonstrations, then every 25 iterations."""
+    from dart_locomotion.cli import make_config, parse_args
+
+    def size(env, *extra):
+        config = make_config(parse_args(["--envs", env, "--out", "x", *extra]), env, 0)
+        return config.iterations, config.eval_iterations, config.update_iterations
+
+    assert size("walker2d") == (20, (5, 10, 15, 20), (2, 8))
+    assert size("humanoid") == (200, (50, 100, 150, 200), (51, 76, 101, 126, 151, 176))
+    assert size("humanoid", "--iterations", "120") == (120, (50, 100, 120), (51, 76, 101))
+    assert size("hopper", "--iterations", "12") == (12, (5, 10, 12), (2, 8))
+
+
 def test_ros2_run_locomotion_help():
     done = subprocess.run(
         ["ros2", "run", "dart_locomotion", "locomotion", "--help"],

@@ -4,8 +4,12 @@
 
 writes DIR/raw/<env>_seed<s>.json (one per environment and seed; an existing one is kept and
 reused unless --overwrite), DIR/summary.json (mean and 95% interval over seeds) and
-DIR/locomotion.png. Evaluations default to the paper's iterations 5, 10, 15, 20 that are
-<= --iterations, plus the last; updates (DAgger-B, DART) to 2 and 8. --quick is the test size.
+DIR/locomotion.png. Each environment's size defaults to the paper's (its appendix): 20
+iterations, evaluations after 5, 10, 15, 20, updates (DAgger-B, DART) before 2 and 8; Humanoid
+200 iterations, evaluations after 50, 100, 150, 200, and DAgger-B and DART first refitted
+after 50 supervisor demonstrations, then every 25 (before 51, 76, ..., 176). --iterations N
+keeps the paper's evaluations and updates up to N, and evaluates after N. --quick is the test
+size.
 --random-traces adds the appendix's random-covariance supervisors (random_<trace>) to
 --methods, e.g. `--methods dart --random-traces 0.005 0.5 5`.
 """
@@ -21,8 +25,9 @@ from dart_locomotion.config import METHOD_NAMES, ProtocolConfig, random_method
 from dart_locomotion.envs import ENVS
 from dart_locomotion.learner import FitConfig
 
-PAPER_EVALS = (5, 10, 15, 20)
-PAPER_UPDATES = (2, 8)
+# The paper's size per environment: (iterations, evaluations after, updates before).
+PAPER_SIZE = (20, (5, 10, 15, 20), (2, 8))
+PAPER_SIZES = {"humanoid": (200, (50, 100, 150, 200), tuple(range(51, 200, 25)))}
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -43,7 +48,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         metavar="TRACE",
         help="random-covariance supervisors of these simulated errors tr(Sigma) (appendix)",
     )
-    parser.add_argument("--iterations", type=int, default=20)
+    parser.add_argument("--iterations", type=int, help="default: the paper's (20; Humanoid 200)")
     parser.add_argument("--eval-iterations", nargs="+", type=int)
     parser.add_argument("--update-iterations", nargs="+", type=int)
     parser.add_argument("--eval-episodes", type=int, default=5)
@@ -56,9 +61,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def make_config(args, env: str, seed: int) -> ProtocolConfig:
-    n = args.iterations
-    evals = args.eval_iterations or sorted({k for k in PAPER_EVALS if k <= n} | {n})
-    updates = args.update_iterations or [k for k in PAPER_UPDATES if k <= n]
+    paper_n, paper_evals, paper_updates = PAPER_SIZES.get(env, PAPER_SIZE)
+    n = args.iterations or paper_n
+    evals = args.eval_iterations or sorted({k for k in paper_evals if k <= n} | {n})
+    updates = args.update_iterations or [k for k in paper_updates if k <= n]
     values = dict(
         env=env,
         seed=seed,
