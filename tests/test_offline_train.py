@@ -137,12 +137,15 @@ def test_policy_node_drives_the_sim_from_a_checkpoint(session, tmp_path, domain,
         "--sessions", str(session), "--out", str(out), "--heldout-fraction", "0", "--epochs", "2"
     )
     assert trained.returncode == 0, trained.stderr
-    params = {"checkpoint": str(out), "output": "hsr/cmd_vel"}
+    # The sim's camera and the policy's commands wait until their writers have matched both
+    # readers (policy and probe; sim and probe): DDS matches each side on its own, and the
+    # probe counts every image and command.
+    params = {"checkpoint": str(out), "output": "hsr/cmd_vel", "wait_for_subscribers": 2}
     nodes = [
         NodeProcess(
             "hsr_sim",
             "sim",
-            {"seed": 70, "horizon": 25, "autostart": False},
+            {"seed": 70, "horizon": 25, "autostart": False, "wait_for_subscribers": 2},
             domain=domain,
             log_dir=tmp_path,
         ),

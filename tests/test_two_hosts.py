@@ -14,9 +14,11 @@ import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass
 
 import pytest
@@ -88,7 +90,7 @@ def test_a_dart_round_with_the_trainer_on_another_host(tmp_path, two_hosts, monk
     command = ["ip", "netns", "exec", hosts.a, sys.executable, "-m", "dart_bringup.session",
                "--data-dir", str(tmp_path / "data"), "--session", "s", "--no-console",
                "--source", "simulated", "--mode", "dart3", "--lockstep", "--train-after", "3",
-               "--episodes", "9", "--epochs", "2", "--horizon", "60", "--image", "48x48",
+               "--epochs", "2", "--horizon", "60", "--image", "48x48",
                "-p", "next_delay:=0.3", "--discovery-range", "subnet",
                "--prefix", prefix]  # fmt: skip
     before = bytes_received(hosts.a, hosts.dev_a)
@@ -128,6 +130,19 @@ def test_a_dart_round_with_the_trainer_on_another_host(tmp_path, two_hosts, monk
             outsider.destroy_node()
         finally:
             context.try_shutdown()
+        # Collection goes on while host B trains (9 episodes were over before the Sigma came
+        # in one run of 5): the session runs until an episode recorded with it has closed.
+        manifest = tmp_path / "data" / "s" / "manifest.json"
+
+        def noisy_episode() -> bool:
+            episodes = read_manifest(manifest.parent).episodes if manifest.exists() else []
+            return any(r.status == "complete" and any(r.sigma or ()) for r in episodes)
+
+        deadline = time.monotonic() + 300
+        while not noisy_episode():
+            assert process.poll() is None and time.monotonic() < deadline, "".join(lines)
+            time.sleep(0.5)
+        process.send_signal(signal.SIGINT)  # Ctrl-C: the session ends cleanly
         assert process.wait(600) == 0, "".join(lines)
     finally:
         if process.poll() is None:

@@ -71,8 +71,11 @@ def run_node(
     doc: str | None = None,
     step: Callable | None = None,
     stop_grace: float = STOP_GRACE,
+    executor_class=SingleThreadedExecutor,
 ) -> int:
-    """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0)."""
+    """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0).
+
+    `executor_class`: the recorder's is rclpy's EventsExecutor (recorder.py says why)."""
     argv = sys.argv[1:] if args is None else list(args)
     if asks_for_help(argv):
         print(usage(name, params, doc))
@@ -101,7 +104,7 @@ def run_node(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         return 2
-    executor = SingleThreadedExecutor()
+    executor = executor_class()
     executor.add_node(node)
     timeout = POLL
     try:

@@ -31,6 +31,7 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseArray, TwistStamped
 from rcl_interfaces.srv import GetParameters
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -524,10 +525,13 @@ def main(args=None):
             return 2
         print(f"{len(repaired)} episode(s) needed repair")
         return 0
-    # Not rclpy's EventsExecutor, though it halves the user CPU per VGA image: off until a CI
-    # run with it passes (docs/results/throughput).
-    keep_freed_memory()  # see dart_interface.memory
-    return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__)
+    # rclpy's EventsExecutor: SingleThreadedExecutor rebuilds its wait set in Python on every
+    # wait (the recorder's 9 subscriptions, 8 services, 2 timers and their event handlers,
+    # about 0.3 ms a wait); this one takes about half the user CPU per VGA image
+    # (docs/results/throughput). Freed memory kept: see dart_interface.memory.
+    keep_freed_memory()
+    return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__,
+                    executor_class=EventsExecutor)  # fmt: skip
 
 
 if __name__ == "__main__":
