@@ -44,23 +44,39 @@ def segments() -> set[str]:
     return {n for n in os.listdir(SHM_DIR) if n.startswith("fastrtps_") and n.endswith("_el")}
 
 
-@pytest.mark.graph
-@pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm on this system")
-def test_a_sigkilled_nodes_segment_is_removed_when_it_is_stopped(domain, ros_context, tmp_path):
-    before = segments()
-    node = NodeProcess("hsr_sim", "sim", {"image_width": 16, "image_height": 16},
-                       domain=domain, log_dir=tmp_path)  # fmt: skip
-    assert node.wait_for_log("lockstep=", 60), node.log()
-    deadline = time.monotonic() + 30
+def wait_for_new(before: set[str], timeout: float = 30.0) -> set[str]:
+    deadline = time.monotonic() + timeout
     while not (segments() - before) and time.monotonic() < deadline:
         time.sleep(0.2)
-    own = segments() - before
-    assert own, "the sim made no shared-memory segment"
-    time.sleep(2.5)  # older than clean_zombie_segments' min_age
-    os.killpg(node.pid, signal.SIGKILL)  # no clean shutdown: its files stay ...
-    node.process.wait(30)
-    assert own <= segments()
-    assert node.stop() == -signal.SIGKILL  # ... until the launcher sees it was killed
-    assert not own & segments(), own & segments()
-    # This process's participant (ros_context's) lives: its segment is still there.
-    assert before <= segments(), before - segments()
+    return segments() - before
+
+
+@pytest.mark.graph
+@pytest.mark.skipif(not SHM_DIR.is_dir(), reason="no /dev/shm on this system")
+def test_a_sigkilled_nodes_segments_go_when_it_is_stopped_a_living_ones_stay(domain, tmp_path):
+    params = {"image_width": 16, "image_height": 16}
+    (tmp_path / "alive").mkdir()
+    before = segments()
+    alive = NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path / "alive")
+    try:
+        assert alive.wait_for_log("lockstep=", 60), alive.log()
+        wait_for_new(before)
+        time.sleep(1.0)  # every file of its participant made
+        living = segments() - before
+        assert living, "the sim made no shared-memory segment"
+        node = NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path)
+        assert node.wait_for_log("lockstep=", 60), node.log()
+        wait_for_new(before | living)
+        time.sleep(2.5)  # every file made, and older than clean_zombie_segments' min_age
+        own = segments() - before - living
+        assert own, "the sim made no shared-memory segment"
+        os.killpg(node.pid, signal.SIGKILL)  # no clean shutdown: its files stay ...
+        node.process.wait(30)
+        assert own <= segments()
+        assert node.stop() == -signal.SIGKILL  # ... until the launcher sees it was killed
+        assert not own & segments(), own & segments()
+        # The living sim's (locked) files are all still there, and it still runs.
+        assert living <= segments() and alive.alive(), living - segments()
+        assert not (alive.stop() or alive.log().count("Traceback"))
+    finally:
+        alive.stop()
