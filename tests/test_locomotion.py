@@ -55,7 +55,7 @@ def test_ars_resumed_from_a_checkpoint_follows_the_same_course(tmp_path):
     np.testing.assert_array_equal(resumed.stat.mean, straight.stat.mean)
 
 
-@pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d"])
+@pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d", "humanoid"])
 def test_the_committed_supervisors_say_what_made_them(name):
     policy, meta = load_supervisor(name)
     env = make_env(name)
