@@ -77,9 +77,10 @@ class SessionSpec:
         )
 
 
-def _sim(seed: int, horizon: int) -> NodeSpec:
-    """The sim in lockstep, waiting for hsr/reset: deterministic, as fast as the machine."""
-    params = {"seed": seed, "autostart": False, "horizon": horizon, "lockstep": True}
+def _sim(seed: int, horizon: int, **params) -> NodeSpec:
+    """The sim in lockstep, waiting for hsr/reset: deterministic, as fast as the machine;
+    `params` on top."""
+    params = {"seed": seed, "autostart": False, "horizon": horizon, "lockstep": True, **params}
     return NodeSpec("hsr_sim", "sim", params)
 
 
@@ -122,10 +123,9 @@ def evaluation_graph(
     loss on the robot's own distribution). The sim steps once it has both the policy's command
     and the label of a state (lockstep_labels), so every state is labelled whatever the load."""
     policy = {"checkpoint": checkpoint, "output": names.EXECUTED_CMD}
-    sim = _sim(seed, horizon)
     return _matched([
         session.recorder(),
-        replace(sim, params={**sim.params, "lockstep_labels": True}),
+        _sim(seed, horizon, lockstep_labels=True),
         _teleop("algorithmic", labeller),
         NodeSpec("dart_trainer", "policy", policy),
     ])  # fmt: skip
