@@ -431,6 +431,54 @@ def test_an_injector_found_after_the_episode_opened_still_gives_its_sigma(
     assert (closed.mode, closed.sigma, closed.status) == ("gaussian", flat, "complete")
 
 
+def test_a_question_the_dead_injector_never_answered_goes_to_its_successor(
+    domain, ros_context, tmp_path
+):
+    """The injector is stopped (SIGSTOP) when episode 0 opens, so the recorder's question
+    waits in a process that is then SIGKILLed: that answer never comes. The recorder gives up
+    on it after INJECTOR_ANSWER_TIMEOUT and asks again, and the injector started in its
+    place answers: its Sigma, not the dead one's, goes into episode 0's record."""
+    data, manifest = tmp_path / "data", tmp_path / "data" / "s" / "manifest.json"
+    dead, alive = ([float(v) for v in (s * SIGMA).ravel()] for s in (1.0, 2.0))
+    injector = {"mode": "gaussian"}
+    nodes = [
+        NodeProcess("dart_teleop", "recorder", {"data_dir": str(data), "session": "s"},
+                    domain=domain, log_dir=tmp_path),
+        NodeProcess("hsr_sim", "sim", {"autostart": False, "seed": 42}, domain=domain,
+                    log_dir=tmp_path),
+        NodeProcess("dart_teleop", "injector", {**injector, "sigma": dead}, domain=domain,
+                    log_dir=tmp_path),
+    ]  # fmt: skip
+    probe = SimProbe(ros_context)
+
+    def episode0():
+        episodes = json.loads(manifest.read_text())["episodes"] if manifest.exists() else []
+        return episodes[0] if episodes else None
+
+    def injector_service():
+        return "/injector/get_parameters" in dict(probe.node.get_service_names_and_types())
+
+    try:
+        probe.wait_recorder(timeout=60)
+        probe.wait(injector_service, 60, "the injector's parameter service")
+        probe.spin_for(2.0)  # the recorder has matched it too
+        os.killpg(nodes[2].pid, signal.SIGSTOP)
+        probe.reset()
+        probe.wait(lambda: episode0() is not None, 20, "episode 0 to open")
+        probe.spin_for(1.0)  # asked (every flush period), never answered
+        os.killpg(nodes[2].pid, signal.SIGKILL)
+        assert nodes[2].process.wait(10) == -signal.SIGKILL
+        assert (episode0()["mode"], episode0()["sigma"]) == ("unknown", None)
+        nodes.append(NodeProcess("dart_teleop", "injector", {**injector, "sigma": alive},
+                                 domain=domain, log_dir=tmp_path, append=True))  # fmt: skip
+        probe.wait(lambda: episode0()["mode"] == "gaussian", 60, "the new injector's answer")
+        assert episode0()["sigma"] == alive and episode0()["status"] == "recording"
+    finally:
+        probe.destroy()
+        codes = [node.stop() for node in reversed(nodes)]
+    assert codes == [0, -signal.SIGKILL, 0, 0], [node.log() for node in nodes]
+
+
 def test_the_first_observation_waits_for_the_sims_own_matches(domain, ros_context, tmp_path):
     params = {"lockstep": True, "autostart": True, "wait_for_subscribers": 2,
               "image_width": 32, "image_height": 32}  # fmt: skip

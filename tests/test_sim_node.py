@@ -72,7 +72,10 @@ def test_lockstep_labels_steps_once_command_and_label_of_the_observation_came(ro
         node.resend_callback()
         assert node.watchdog_tripped
         message = node._episode_status().message
-        assert message.startswith("no label on /dart/supervisor/cmd_vel for 0.01 s"), message
+        assert message == (
+            "no label on /dart/supervisor/cmd_vel for 0.01 s: the base stays "
+            "stopped (lockstep steps only on a command and its label)"
+        ), message
         node.label_callback(command(node, [0.0, 0.0, 0.0], stamp=(first[0] + 7, 0)))  # not ours
         assert node.observation.step == 0
         node.label_callback(command(node, [0.0, 0.0, 0.0]))  # the label: the held one steps

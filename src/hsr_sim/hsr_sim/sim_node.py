@@ -301,6 +301,10 @@ class Sim(Node):
             missing.append(f"label on {self.label_topic}")
         return " and no ".join(missing)
 
+    def _step_needs(self) -> str:
+        """What a lockstep step needs, in words."""
+        return "a command and its label" if self.wait_label else "a command"
+
     def step(self, action: np.ndarray) -> None:
         self.held_action, self.labelled = None, False
         self.observation, self.info = self.env.step(action)
@@ -375,7 +379,7 @@ class Sim(Node):
             msg.level = DiagnosticStatus.WARN
             msg.message = (
                 f"no {self._awaited()} for {timeout:g} s: "
-                + ("the base stays stopped (lockstep steps only on a command)"
+                + (f"the base stays stopped (lockstep steps only on {self._step_needs()})"
                    if self.lockstep else "the base is stopped (zero command)")
             )  # fmt: skip
         return msg
