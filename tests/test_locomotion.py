@@ -55,6 +55,31 @@ def test_ars_resumed_from_a_checkpoint_follows_the_same_course(tmp_path):
     np.testing.assert_array_equal(resumed.stat.mean, straight.stat.mean)
 
 
+def test_train_supervisor_takes_ars_settings_for_a_new_run_only(tmp_path, capsys):
+    from dart_locomotion.ars_cli import main
+
+    ckpt, out = tmp_path / "ckpt.npz", tmp_path / "hopper.npz"
+    settings = ["--n-directions", "2", "--n-top", "1", "--step-size", "0.05",
+                "--noise-std", "0.02", "--alive-bonus", "0"]  # fmt: skip
+    base = ["--env", "hopper", "--max-steps", "1500", "--final-episodes", "1"]
+    assert main([*base, *settings, "--checkpoint", str(ckpt), "--out", str(out)]) == 0
+    config = json.loads(out.with_suffix(".json").read_text())["config"]
+    assert {k: config[k] for k in ("n_directions", "n_top", "step_size", "noise_std",
+            "alive_bonus")} == {"n_directions": 2, "n_top": 1, "step_size": 0.05,
+                                "noise_std": 0.02, "alive_bonus": 0.0}  # fmt: skip
+    capsys.readouterr()
+    # Resumed: the same settings (or none) go on; another one is refused, naming it.
+    assert main([*base, "--max-steps", "2500", "--checkpoint", str(ckpt)]) == 0
+    assert main([*base, "--n-top", "2", "--checkpoint", str(ckpt)]) == 2
+    err = capsys.readouterr().err
+    assert "'n_top': 1" in err and "'n_top': 2" in err and "keeps its settings" in err
+    assert main(["--env", "walker2d", "--checkpoint", str(ckpt)]) == 2
+    assert "'env': 'hopper'" in capsys.readouterr().err
+    # A new run with settings ARS cannot use: exit 2, naming them.
+    assert main([*base, "--n-directions", "2", "--n-top", "3"]) == 2
+    assert "n_top (3) must be <= n_directions (2)" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d", "humanoid"])
 def test_the_committed_supervisors_say_what_made_them(name):
     policy, meta = load_supervisor(name)

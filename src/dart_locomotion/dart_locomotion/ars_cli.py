@@ -6,6 +6,9 @@
 A second call with the same --checkpoint resumes the run where it stopped (a larger
 --max-steps extends it); --time-limit cuts one call into a piece of that many seconds.
 The supervisor is written only when --out is given, with its return over --final-episodes.
+--n-directions, --n-top, --step-size, --noise-std and --alive-bonus override the environment's
+ARS settings (envs.ENVS) for a new run; a resumed run keeps its own, and exits 2 when one
+given differs from the checkpoint's.
 """
 
 import argparse
@@ -28,7 +31,19 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--eval-every", type=int, default=10)
     parser.add_argument("--final-episodes", type=int, default=10)
     parser.add_argument("--out", type=Path, help="write the supervisor .npz (+ .json) here")
+    for name, kind, what in SETTINGS:
+        parser.add_argument(f"--{name.replace('_', '-')}", type=kind, help=f"{what}; default: "
+                            "the environment's (envs.ENVS)")  # fmt: skip
     return parser.parse_args(argv)
+
+
+SETTINGS = (
+    ("n_directions", int, "ARS N, random directions per update"),
+    ("n_top", int, "ARS b, best directions used"),
+    ("step_size", float, "ARS alpha"),
+    ("noise_std", float, "ARS nu, exploration noise"),
+    ("alive_bonus", float, "subtracted per step from training returns"),
+)
 
 
 def main(argv=None) -> int:
@@ -36,13 +51,25 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     args = parse_args(argv)
+    given = {n: getattr(args, n) for n, _, _ in SETTINGS if getattr(args, n) is not None}
     if args.checkpoint is not None and args.checkpoint.exists():
         trainer = ARSTrainer.from_checkpoint(args.checkpoint, max_steps=args.max_steps)
+        differ = {n: v for n, v in given.items() if getattr(trainer.config, n) != v}
+        if differ or trainer.config.env != args.env:
+            kept = {n: getattr(trainer.config, n) for n in ("env", *differ)}
+            asked = {"env": args.env, **differ}
+            print(f"train_supervisor: {args.checkpoint} is a run with {kept}; given {asked}: a "
+                  "resumed run keeps its settings (use another --checkpoint for a new run)",
+                  file=sys.stderr)  # fmt: skip
+            return 2
         print(f"resumed {args.checkpoint} at {trainer.steps} steps", flush=True)
     else:
-        config = ARSConfig(
-            env=args.env, seed=args.seed, max_steps=args.max_steps, eval_every=args.eval_every
-        )
+        try:
+            config = ARSConfig(env=args.env, seed=args.seed, max_steps=args.max_steps,
+                               eval_every=args.eval_every, **given)  # fmt: skip
+        except ValueError as error:
+            print(f"train_supervisor: {error}", file=sys.stderr)
+            return 2
         trainer = ARSTrainer(config)
     trainer.train(
         checkpoint=args.checkpoint,
