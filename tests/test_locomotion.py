@@ -15,7 +15,7 @@ from dart_locomotion.config import METHOD_NAMES, ProtocolConfig, random_method, 
 from dart_locomotion.envs import make_env
 from dart_locomotion.executors import make_executor
 from dart_locomotion.protocol import run_method, surrogate_loss, wishart_sigma
-from dart_locomotion.supervisor import SUPERVISOR_DIR, load_supervisor
+from dart_locomotion.supervisor import SUPERVISOR_DIR, load_supervisor, save_supervisor
 from dart_teleop.noise import NoiseConfig, make_noise_model
 from dart_trainer.dart_math import expected_deviation, relative_alpha, scale_sigma
 
@@ -80,11 +80,50 @@ def test_train_supervisor_takes_ars_settings_for_a_new_run_only(tmp_path, capsys
     assert "n_top (3) must be <= n_directions (2)" in capsys.readouterr().err
 
 
+def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path):
+    """The exported MLPPolicy is stable-baselines3's deterministic action on the same
+    observations (VecNormalize's statistics, the tanh actor, the clip); a checkpoint resumes."""
+    from dart_locomotion.ppo import PPOConfig, PPOTrainer
+
+    config = PPOConfig(env="hopper", max_steps=256, horizon=100, eval_every=1, eval_episodes=1,
+                       n_steps=128)  # fmt: skip
+    trainer = PPOTrainer(config)
+    trainer.train(log=lambda _: None, checkpoint=tmp_path / "ppo.zip")
+    assert trainer.steps == 256 and trainer.updates == 2 and len(trainer.history) == 2
+    policy = trainer.policy()
+    assert [w.shape for w, _ in policy.layers] == [(64, 11), (64, 64), (3, 64)]
+    obs = np.random.default_rng(0).normal(0.0, 2.0, (50, 11))
+    obs[0] = 100.0  # beyond VecNormalize's clip
+    expected, _ = trainer.model.predict(trainer.venv.normalize_obs(obs), deterministic=True)
+    np.testing.assert_allclose(policy(obs), expected, atol=1e-5)
+    assert np.all(np.abs(policy(obs)) <= 1.0)
+    resumed = PPOTrainer.from_checkpoint(tmp_path / "ppo.zip", max_steps=384)
+    np.testing.assert_allclose(resumed.policy()(obs), policy(obs))
+    resumed.train(log=lambda _: None)
+    assert resumed.steps == 384 and len(resumed.history) == 3
+    saved = tmp_path / "sup.npz"
+    save_supervisor(policy, saved, {"env": "hopper"})
+    loaded, meta = load_supervisor(saved)
+    np.testing.assert_allclose(loaded(obs), policy(obs))
+    assert meta == {"env": "hopper"}
+
+
+def test_train_supervisor_ppo_refuses_ars_settings_and_other_checkpoints(tmp_path, capsys):
+    from dart_locomotion.ars_cli import main
+
+    assert main(["--algo", "ppo", "--env", "hopper", "--n-top", "2"]) == 2
+    assert "--n-top: ARS settings; --algo ppo takes none" in capsys.readouterr().err
+    assert main(["--algo", "ppo", "--env", "hopper", "--checkpoint", str(tmp_path / "c.npz")]) == 2
+    assert "must end in .zip" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d", "humanoid"])
 def test_the_committed_supervisors_say_what_made_them(name):
     policy, meta = load_supervisor(name)
     env = make_env(name)
-    assert policy.weights.shape == (env.action_space.shape[0], env.observation_space.shape[0])
+    obs, _ = env.reset(seed=0)
+    assert policy(obs).shape == env.action_space.shape
+    assert policy(np.stack([obs, obs])).shape == (2, *env.action_space.shape)
     assert meta["command"].startswith("ros2 run dart_locomotion train_supervisor")
     assert meta["env"] == name and meta["steps"] > 0 and np.isfinite(meta["return"])
     assert (SUPERVISOR_DIR / f"{name}.json").exists()

@@ -1,7 +1,14 @@
-"""`ros2 run dart_locomotion train_supervisor`: train (or resume) an ARS supervisor and save it.
+"""`ros2 run dart_locomotion train_supervisor`: train (or resume) a supervisor and save it.
 
   train_supervisor --env hopper --max-steps 2000000 --checkpoint ckpt/hopper.npz \
       --out src/dart_locomotion/dart_locomotion/supervisors/hopper.npz
+  train_supervisor --algo ppo --env walker2d --max-steps 3000000 --checkpoint ckpt/w.zip \
+      --eval-every 25 --out src/dart_locomotion/dart_locomotion/supervisors/walker2d.npz
+
+--algo ars (default): a linear policy by ARS V2-t (dart_locomotion.ars); --algo ppo: a 2 x 64
+tanh MLP by stable-baselines3's PPO at its defaults (dart_locomotion.ppo), the paper's kind of
+supervisor; its --checkpoint must end in .zip and --eval-every counts PPO rollouts of 2,048
+steps.
 
 A second call with the same --checkpoint resumes the run where it stopped (a larger
 --max-steps extends it); --time-limit cuts one call into a piece of that many seconds.
@@ -23,6 +30,7 @@ from dart_locomotion.supervisor import save_supervisor
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="train_supervisor", description=__doc__.split("\n")[0])
+    parser.add_argument("--algo", choices=("ars", "ppo"), default="ars")
     parser.add_argument("--env", choices=sorted(ENVS), required=True)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-steps", type=int, default=2_000_000)
@@ -46,13 +54,53 @@ SETTINGS = (
 )
 
 
+ALGORITHMS = {
+    "ars": "ARS V2-t, linear policy (dart_locomotion.ars)",
+    "ppo": "PPO (stable-baselines3, default settings, VecNormalize), 2 x 64 tanh MLP, its "
+    "deterministic mean (dart_locomotion.ppo)",
+}
+
+
+def _ppo_trainer(args):
+    from dart_locomotion.ppo import PPOConfig, PPOTrainer
+
+    if args.checkpoint is not None and args.checkpoint.exists():
+        trainer = PPOTrainer.from_checkpoint(args.checkpoint, max_steps=args.max_steps)
+        if trainer.config.env != args.env:
+            print(f"train_supervisor: {args.checkpoint} is a run on {trainer.config.env}; "
+                  f"given --env {args.env}", file=sys.stderr)  # fmt: skip
+            return None
+        print(f"resumed {args.checkpoint} at {trainer.steps} steps", flush=True)
+        return trainer
+    try:
+        config = PPOConfig(env=args.env, seed=args.seed, max_steps=args.max_steps,
+                           eval_every=args.eval_every)  # fmt: skip
+    except ValueError as error:
+        print(f"train_supervisor: {error}", file=sys.stderr)
+        return None
+    return PPOTrainer(config)
+
+
 def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
     args = parse_args(argv)
     given = {n: getattr(args, n) for n, _, _ in SETTINGS if getattr(args, n) is not None}
-    if args.checkpoint is not None and args.checkpoint.exists():
+    if args.algo == "ppo":
+        if given:
+            flags = ", ".join(f"--{n.replace('_', '-')}" for n in given)
+            print(f"train_supervisor: {flags}: ARS settings; --algo ppo takes none",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        if args.checkpoint is not None and args.checkpoint.suffix != ".zip":
+            print(f"train_supervisor: --checkpoint must end in .zip with --algo ppo; got "
+                  f"{args.checkpoint}", file=sys.stderr)  # fmt: skip
+            return 2
+        trainer = _ppo_trainer(args)
+        if trainer is None:
+            return 2
+    elif args.checkpoint is not None and args.checkpoint.exists():
         trainer = ARSTrainer.from_checkpoint(args.checkpoint, max_steps=args.max_steps)
         differ = {n: v for n, v in given.items() if getattr(trainer.config, n) != v}
         if differ or trainer.config.env != args.env:
@@ -81,7 +129,7 @@ def main(argv=None) -> int:
         metadata = {
             "env": args.env,
             "gym_id": ENVS[args.env].gym_id,
-            "algorithm": "ARS V2-t, linear policy (dart_locomotion.ars)",
+            "algorithm": ALGORITHMS[args.algo],
             "config": trainer.config.__dict__,
             "return": final,
             "return_episodes": args.final_episodes,

@@ -1,8 +1,10 @@
-"""The supervisors: linear policies over normalised observations, stored as .npz + .json.
+"""The supervisors: linear (ARS) or tanh-MLP (PPO) policies over normalised observations,
+stored as .npz + .json.
 
-A supervisor file pair `<env>.npz` (weights, obs_mean, obs_std, limits) and `<env>.json`
-(return, steps, seed, the exact command that trained it, ...) lives in `supervisors/` of this
-package. `load_supervisor("hopper")` reads the committed one.
+A supervisor file pair `<env>.npz` (the arrays: weights, obs_mean, obs_std, limits for a
+linear policy; w0, b0, w1, b1, ... plus obs_mean, obs_std, obs_clip, limits for an MLP) and
+`<env>.json` (return, steps, seed, the exact command that trained it, ...) lives in
+`supervisors/` of this package. `load_supervisor("hopper")` reads the committed one.
 """
 
 import json
@@ -10,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SUPERVISOR_DIR", "LinearPolicy", "load_supervisor", "save_supervisor"]
+__all__ = ["SUPERVISOR_DIR", "LinearPolicy", "MLPPolicy", "load_supervisor", "save_supervisor"]
 
 SUPERVISOR_DIR = Path(__file__).resolve().parent / "supervisors"
 
@@ -34,7 +36,48 @@ class LinearPolicy:
         return np.clip(z @ self.weights.T, -self.limits, self.limits)
 
 
-def save_supervisor(policy: LinearPolicy, path: Path, metadata: dict) -> None:
+class MLPPolicy:
+    """u = clip(W_L h_L + b_L, -limits, limits), h_{i+1} = tanh(W_i h_i + b_i), from
+    h_0 = clip((x - mean) / std, -obs_clip, obs_clip): the deterministic mean of a Gaussian
+    MLP policy (PPO's, as the paper's TRPO supervisors were run), for (d,) or (N, d)."""
+
+    def __init__(self, *, layers, obs_mean, obs_std, obs_clip, limits):
+        self.layers = [(np.asarray(w, dtype=float), np.asarray(b, dtype=float))
+                       for w, b in layers]  # fmt: skip
+        self.obs_mean = np.asarray(obs_mean, dtype=float)
+        self.obs_std = np.asarray(obs_std, dtype=float)
+        self.obs_clip = float(obs_clip)
+        self.limits = np.asarray(limits, dtype=float)
+        if not self.layers:
+            raise ValueError("an MLP policy needs at least one layer")
+        width = self.layers[0][0].shape[1]
+        if self.obs_mean.shape != (width,) or self.obs_std.shape != (width,):
+            raise ValueError(f"observation statistics must have shape ({width},)")
+        for i, (w, b) in enumerate(self.layers):
+            if w.ndim != 2 or w.shape[1] != width or b.shape != (w.shape[0],):
+                raise ValueError(f"layer {i}: weights (out, {width}) and bias (out,) needed; "
+                                 f"got {w.shape} and {b.shape}")  # fmt: skip
+            width = w.shape[0]
+        if self.limits.shape != (width,):
+            raise ValueError(f"limits must have shape ({width},); got {self.limits.shape}")
+
+    def __call__(self, obs) -> np.ndarray:
+        h = (np.asarray(obs, dtype=float) - self.obs_mean) / self.obs_std
+        h = np.clip(h, -self.obs_clip, self.obs_clip)
+        for w, b in self.layers[:-1]:
+            h = np.tanh(h @ w.T + b)
+        w, b = self.layers[-1]
+        return np.clip(h @ w.T + b, -self.limits, self.limits)
+
+    def arrays(self) -> dict:
+        out = {"obs_mean": self.obs_mean, "obs_std": self.obs_std,
+               "obs_clip": np.float64(self.obs_clip), "limits": self.limits}  # fmt: skip
+        for i, (w, b) in enumerate(self.layers):
+            out[f"w{i}"], out[f"b{i}"] = w, b
+        return out
+
+
+def save_supervisor(policy: LinearPolicy | MLPPolicy, path: Path, metadata: dict) -> None:
     """Write `path` (.npz) and its metadata beside it (.json); refuses to overwrite."""
     path = Path(path)
     meta_path = path.with_suffix(".json")
@@ -42,17 +85,20 @@ def save_supervisor(policy: LinearPolicy, path: Path, metadata: dict) -> None:
         if p.exists():
             raise FileExistsError(f"{p} exists; remove it first to replace the supervisor")
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(
-        path,
-        weights=policy.weights,
-        obs_mean=policy.obs_mean,
-        obs_std=policy.obs_std,
-        limits=policy.limits,
-    )
+    if isinstance(policy, MLPPolicy):
+        np.savez(path, **policy.arrays())
+    else:
+        np.savez(
+            path,
+            weights=policy.weights,
+            obs_mean=policy.obs_mean,
+            obs_std=policy.obs_std,
+            limits=policy.limits,
+        )
     meta_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
 
 
-def load_supervisor(name_or_path: str | Path) -> tuple[LinearPolicy, dict]:
+def load_supervisor(name_or_path: str | Path) -> tuple[LinearPolicy | MLPPolicy, dict]:
     """(policy, metadata) of a committed supervisor by env name, or of an .npz path."""
     path = Path(name_or_path)
     if path.suffix != ".npz":
@@ -60,12 +106,22 @@ def load_supervisor(name_or_path: str | Path) -> tuple[LinearPolicy, dict]:
     if not path.exists():
         raise FileNotFoundError(f"no supervisor at {path}; train one with train_supervisor")
     with np.load(path) as data:
-        policy = LinearPolicy(
-            weights=data["weights"],
-            obs_mean=data["obs_mean"],
-            obs_std=data["obs_std"],
-            limits=data["limits"],
-        )
+        if "w0" in data:
+            n = sum(1 for k in data.files if k.startswith("w"))
+            policy = MLPPolicy(
+                layers=[(data[f"w{i}"], data[f"b{i}"]) for i in range(n)],
+                obs_mean=data["obs_mean"],
+                obs_std=data["obs_std"],
+                obs_clip=float(data["obs_clip"]),
+                limits=data["limits"],
+            )
+        else:
+            policy = LinearPolicy(
+                weights=data["weights"],
+                obs_mean=data["obs_mean"],
+                obs_std=data["obs_std"],
+                limits=data["limits"],
+            )
     meta_path = path.with_suffix(".json")
     metadata = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     return policy, metadata
