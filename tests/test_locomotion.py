@@ -304,6 +304,24 @@ def test_the_cli_writes_raw_results_a_summary_and_a_figure(tmp_path):
     assert main(args) == 0  # existing seeds are kept, the figure redrawn
 
 
+def test_the_cli_runs_another_supervisor_file_for_one_environment(tmp_path, capsys):
+    from dart_locomotion.cli import main
+
+    policy, meta = load_supervisor("hopper")
+    other = tmp_path / "hopper_other.npz"
+    save_supervisor(policy, other, {**meta, "return": 123.0})
+    out = tmp_path / "run"
+    base = ["--seeds", "0", "--iterations", "1", "--methods", "bc", "--quick", "--out", str(out)]
+    assert main(["--envs", "hopper", "--supervisor", str(other), *base]) == 0
+    record = json.loads((out / "raw" / "hopper_seed0.json").read_text())
+    assert record["config"]["supervisor"] == str(other)
+    assert record["supervisor"]["file_return"] == 123.0
+    assert main(["--envs", "hopper", "walker2d", "--supervisor", str(other), *base]) == 2
+    assert "--supervisor is one environment's" in capsys.readouterr().err
+    assert main(["--envs", "hopper", "--supervisor", str(tmp_path / "none.npz"), *base]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
 def test_each_environment_defaults_to_the_papers_size():
     """Appendix: 20 iterations (evaluations 5, 10, 15, 20; updates 2, 8); Humanoid 200, with
     evaluations 50, 100, 150, 200 and DAgger-B and DART retrained after 50 supervisor

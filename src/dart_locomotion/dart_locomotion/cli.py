@@ -12,6 +12,7 @@ keeps the paper's evaluations and updates up to N, and evaluates after N. --quic
 size.
 --random-traces adds the appendix's random-covariance supervisors (random_<trace>) to
 --methods, e.g. `--methods dart --random-traces 0.005 0.5 5`.
+--supervisor PATH runs a supervisor .npz other than the committed one (one environment only).
 """
 
 import argparse
@@ -55,6 +56,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--horizon", type=int, default=1000)
     parser.add_argument("--fit-steps", type=int, default=FitConfig().steps)
     parser.add_argument("--quick", action="store_true", help="the test size: seconds a method")
+    parser.add_argument("--supervisor", type=Path, help="a supervisor .npz; default: the "
+                        "committed one of the environment")  # fmt: skip
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--overwrite", action="store_true", help="recompute existing seeds")
     return parser.parse_args(argv)
@@ -72,6 +75,7 @@ def make_config(args, env: str, seed: int) -> ProtocolConfig:
         iterations=n,
         eval_iterations=tuple(evals),
         update_iterations=tuple(updates),
+        supervisor=str(args.supervisor or ""),
     )
     if args.quick:
         return ProtocolConfig.quick(**values)
@@ -92,6 +96,13 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     args = parse_args(argv)
+    if args.supervisor is not None and len(args.envs) != 1:
+        print(f"--supervisor is one environment's; got --envs {' '.join(args.envs)}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    if args.supervisor is not None and not args.supervisor.is_file():
+        print(f"--supervisor {args.supervisor}: no such file", file=sys.stderr)
+        return 2
     raw = args.out / "raw"
     raw.mkdir(parents=True, exist_ok=True)
     records = []
