@@ -322,6 +322,26 @@ def test_the_cli_runs_another_supervisor_file_for_one_environment(tmp_path, caps
     assert "no such file" in capsys.readouterr().err
 
 
+def test_the_table_gives_the_collection_reward_against_the_supervisors_early_and_late():
+    from dart_locomotion.results import markdown, summarise
+
+    def record(seed, collection):
+        iterations = [{"iteration": k + 1, "collection_reward": r}
+                      for k, r in enumerate(collection)]  # fmt: skip
+        method = {"evaluations": [{"iteration": 8, "reward": 60.0, "fit_seconds": 2.0}],
+                  "iterations": iterations}  # fmt: skip
+        return {"env": "hopper", "seed": seed, "supervisor": {"eval_reward": 200.0},
+                "methods": {"dagger": method}}  # fmt: skip
+
+    # Iterations 2..8: early (2..5) 100 in seed 0, 140 in seed 1; later ones 200 and 180.
+    table = markdown(summarise([record(0, [200] + [100] * 4 + [200] * 3),
+                                record(1, [200] + [140] * 4 + [180] * 3)]))  # fmt: skip
+    row = next(line for line in table.splitlines() if line.startswith("| dagger |"))
+    mean = (4 * 120 + 3 * 190) / 7
+    assert row == f"| dagger | 60 ± 0 | {mean:.0f} | {mean / 200:.0%} | 120 | 2.0 ± 0.0 |", row
+    assert "| of the supervisor's | iterations 2..5 |" in table
+
+
 def test_each_environment_defaults_to_the_papers_size():
     """Appendix: 20 iterations (evaluations 5, 10, 15, 20; updates 2, 8); Humanoid 200, with
     evaluations 50, 100, 150, 200 and DAgger-B and DART retrained after 50 supervisor

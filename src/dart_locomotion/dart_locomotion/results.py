@@ -12,6 +12,8 @@ import numpy as np
 
 __all__ = ["interval", "markdown", "plot", "summarise"]
 
+EARLY = 5  # the last of the "early iterations" whose collection reward the table shows
+
 # Student's t 0.975 quantiles by degrees of freedom (beyond the table: the normal's 1.96).
 _T975 = {
     1: 12.706,
@@ -132,15 +134,18 @@ def markdown(summary: dict) -> str:
             "",
             "| method | "
             + " | ".join(f"reward @{k}" for k in evals)
-            + " | collection reward (mean of iterations 2..K) | fit CPU s @"
-            + f"{evals[-1]} |",
-            "|---|" + "---|" * (len(evals) + 2),
+            + " | collection reward (mean of iterations 2..K) | of the supervisor's | "
+            + f"iterations 2..{EARLY} | fit CPU s @{evals[-1]} |",
+            "|---|" + "---|" * (len(evals) + 4),
         ]
         for name, m in methods.items():
             later = m["collection"][1:] or m["collection"]
             collection = float(np.mean([p["mean"] for p in later]))
+            early = [p["mean"] for p in later if p["iteration"] <= EARLY]
             cells = [_cell(p) for p in m["reward"]]
-            cells += [f"{collection:.0f}", _cell(m["fit_seconds"][-1], 1)]
+            cells += [f"{collection:.0f}", f"{collection / sup['mean']:.0%}",
+                      f"{np.mean(early):.0f}" if early else "-",
+                      _cell(m["fit_seconds"][-1], 1)]  # fmt: skip
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         lines += _loss_table(methods, evals)
         lines.append("")
