@@ -20,7 +20,7 @@ import numpy as np
 from dart_locomotion.envs import action_limits, env_spec, make_env
 from dart_locomotion.supervisor import LinearPolicy
 
-__all__ = ["ARSConfig", "ARSTrainer", "RunningStat", "rollout_return"]
+__all__ = ["ARSConfig", "ARSTrainer", "RunningStat", "mean_return", "rollout_return"]
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,12 @@ def rollout_return(env, policy, *, seed: int, record=None) -> tuple[float, int]:
     return total, steps
 
 
+def mean_return(env, policy, *, episodes: int, seed: int) -> float:
+    """Mean return of `policy` over the episodes seeded seed, seed + 1, ... (a trainer's
+    evaluation: no training steps counted)."""
+    return float(np.mean([rollout_return(env, policy, seed=seed + i)[0] for i in range(episodes)]))
+
+
 class ARSTrainer:
     """An ARS run over one environment; `train()` runs to the budget, checkpointing on the way."""
 
@@ -136,11 +142,8 @@ class ARSTrainer:
 
     def evaluate(self, episodes: int | None = None, *, seed: int = 10_000) -> float:
         """Mean return of the current policy over fixed seeds (no training steps counted)."""
-        policy = self.policy()
         n = self.config.eval_episodes if episodes is None else episodes
-        return float(
-            np.mean([rollout_return(self.env, policy, seed=seed + i)[0] for i in range(n)])
-        )
+        return mean_return(self.env, self.policy(), episodes=n, seed=seed)
 
     # -- one update ---------------------------------------------------------------------
     def update(self) -> None:

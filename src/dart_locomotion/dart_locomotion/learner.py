@@ -2,7 +2,8 @@
 
 Every fit starts from fresh weights (the paper's full retrain), seeded, on inputs standardised
 by the training set's own mean and standard deviation (no knowledge of the supervisor's).
-The fitted network is copied to numpy so that rollouts do not pay torch's per-call overhead.
+The fitted network is copied to numpy (supervisor.MLPPolicy, the PPO supervisors' kind too)
+so that rollouts do not pay torch's per-call overhead.
 """
 
 import itertools
@@ -13,7 +14,9 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["FitConfig", "MLPPolicy", "fit_policy"]
+from dart_locomotion.supervisor import MLPPolicy
+
+__all__ = ["FitConfig", "fit_policy"]
 
 
 @dataclass(frozen=True)
@@ -31,26 +34,6 @@ class FitConfig:
                 raise ValueError(f"fit {name} must be >= 1; got {getattr(self, name)}")
         if self.learning_rate <= 0:
             raise ValueError(f"fit learning_rate must be positive; got {self.learning_rate}")
-
-
-class MLPPolicy:
-    """The fitted network in numpy: u = clip(net((x - mean) / std), -limits, limits)."""
-
-    def __init__(self, layers: list[tuple[np.ndarray, np.ndarray]], mean, std, limits):
-        self.layers, self.mean, self.std = layers, mean, std
-        self.limits = np.asarray(limits, dtype=float)
-
-    def raw(self, obs) -> np.ndarray:
-        """The network's output before the clip to the limits."""
-        h = (np.asarray(obs, dtype=float) - self.mean) / self.std
-        for i, (weight, bias) in enumerate(self.layers):
-            h = h @ weight.T + bias
-            if i < len(self.layers) - 1:
-                h = np.tanh(h)
-        return h
-
-    def __call__(self, obs) -> np.ndarray:
-        return np.clip(self.raw(obs), -self.limits, self.limits)
 
 
 def _network(obs_dim: int, act_dim: int, config: FitConfig) -> nn.Sequential:
@@ -87,4 +70,5 @@ def fit_policy(
         optimizer.step()
     linears = [m for m in net if isinstance(m, nn.Linear)]
     layers = [(m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy()) for m in linears]
-    return MLPPolicy(layers, mean, std, limits), time.process_time() - start
+    policy = MLPPolicy(layers=layers, obs_mean=mean, obs_std=std, limits=limits)
+    return policy, time.process_time() - start

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dart_locomotion.ars import rollout_return
+from dart_locomotion.ars import mean_return
 from dart_locomotion.envs import action_limits, env_spec, make_env
 from dart_locomotion.supervisor import MLPPolicy
 
@@ -52,11 +52,10 @@ def mlp_from_sb3(model, venv, limits) -> MLPPolicy:
 
     policy = model.policy
     net = list(policy.mlp_extractor.policy_net)
-    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
-    if not all(isinstance(m, (torch.nn.Linear, torch.nn.Tanh)) for m in net) or len(linears) != sum(
-        isinstance(m, torch.nn.Tanh) for m in net
-    ):
+    kinds = [type(m) for m in net]
+    if kinds != [torch.nn.Linear, torch.nn.Tanh] * (len(net) // 2):
         raise ValueError(f"expected Linear/Tanh pairs in the actor; got {net}")
+    linears = net[::2]
     layers = [
         (m.weight.detach().cpu().double().numpy(), m.bias.detach().cpu().double().numpy())
         for m in [*linears, policy.action_net]
@@ -105,11 +104,8 @@ class PPOTrainer:
 
     def evaluate(self, episodes: int | None = None, *, seed: int = 10_000) -> float:
         """Mean return of the exported policy over fixed seeds (no training steps counted)."""
-        policy = self.policy()
         n = self.config.eval_episodes if episodes is None else episodes
-        return float(
-            np.mean([rollout_return(self.env, policy, seed=seed + i)[0] for i in range(n)])
-        )
+        return mean_return(self.env, self.policy(), episodes=n, seed=seed)
 
     def train(
         self, *, checkpoint: Path | None = None, log=print, time_limit: float | None = None

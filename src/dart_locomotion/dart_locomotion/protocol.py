@@ -38,8 +38,8 @@ import numpy as np
 from dart_locomotion.config import METHOD_NAMES, ProtocolConfig, random_trace
 from dart_locomotion.envs import action_limits, make_env
 from dart_locomotion.executors import make_executor
-from dart_locomotion.learner import MLPPolicy, fit_policy
-from dart_locomotion.supervisor import load_supervisor
+from dart_locomotion.learner import fit_policy
+from dart_locomotion.supervisor import MLPPolicy, load_supervisor
 from dart_trainer.dart_math import estimate_sigma, relative_alpha, scale_sigma
 
 __all__ = [

@@ -8,6 +8,7 @@ linear policy; w0, b0, w1, b1, ... plus obs_mean, obs_std, obs_clip, limits for 
 """
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -35,13 +36,19 @@ class LinearPolicy:
         z = (np.asarray(obs, dtype=float) - self.obs_mean) / self.obs_std
         return np.clip(z @ self.weights.T, -self.limits, self.limits)
 
+    def arrays(self) -> dict:
+        """What save_supervisor writes."""
+        return {"weights": self.weights, "obs_mean": self.obs_mean, "obs_std": self.obs_std,
+                "limits": self.limits}  # fmt: skip
+
 
 class MLPPolicy:
     """u = clip(W_L h_L + b_L, -limits, limits), h_{i+1} = tanh(W_i h_i + b_i), from
-    h_0 = clip((x - mean) / std, -obs_clip, obs_clip): the deterministic mean of a Gaussian
-    MLP policy (PPO's, as the paper's TRPO supervisors were run), for (d,) or (N, d)."""
+    h_0 = clip((x - mean) / std, -obs_clip, obs_clip), for (d,) or (N, d): the deterministic
+    mean of a Gaussian MLP policy (PPO's, as the paper's TRPO supervisors were run), and the
+    protocol's fitted learner (learner.fit_policy; no obs_clip)."""
 
-    def __init__(self, *, layers, obs_mean, obs_std, obs_clip, limits):
+    def __init__(self, *, layers, obs_mean, obs_std, limits, obs_clip=math.inf):
         self.layers = [(np.asarray(w, dtype=float), np.asarray(b, dtype=float))
                        for w, b in layers]  # fmt: skip
         self.obs_mean = np.asarray(obs_mean, dtype=float)
@@ -63,13 +70,15 @@ class MLPPolicy:
 
     def __call__(self, obs) -> np.ndarray:
         h = (np.asarray(obs, dtype=float) - self.obs_mean) / self.obs_std
-        h = np.clip(h, -self.obs_clip, self.obs_clip)
+        if math.isfinite(self.obs_clip):
+            h = np.clip(h, -self.obs_clip, self.obs_clip)
         for w, b in self.layers[:-1]:
             h = np.tanh(h @ w.T + b)
         w, b = self.layers[-1]
         return np.clip(h @ w.T + b, -self.limits, self.limits)
 
     def arrays(self) -> dict:
+        """What save_supervisor writes."""
         out = {"obs_mean": self.obs_mean, "obs_std": self.obs_std,
                "obs_clip": np.float64(self.obs_clip), "limits": self.limits}  # fmt: skip
         for i, (w, b) in enumerate(self.layers):
@@ -85,16 +94,7 @@ def save_supervisor(policy: LinearPolicy | MLPPolicy, path: Path, metadata: dict
         if p.exists():
             raise FileExistsError(f"{p} exists; remove it first to replace the supervisor")
     path.parent.mkdir(parents=True, exist_ok=True)
-    if isinstance(policy, MLPPolicy):
-        np.savez(path, **policy.arrays())
-    else:
-        np.savez(
-            path,
-            weights=policy.weights,
-            obs_mean=policy.obs_mean,
-            obs_std=policy.obs_std,
-            limits=policy.limits,
-        )
+    np.savez(path, **policy.arrays())
     meta_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
 
 
