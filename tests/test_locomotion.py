@@ -80,6 +80,66 @@ def test_train_supervisor_takes_ars_settings_for_a_new_run_only(tmp_path, capsys
     assert "n_top (3) must be <= n_directions (2)" in capsys.readouterr().err
 
 
+def test_best_policy_keeps_the_best_evaluation_and_survives_a_resume(tmp_path):
+    from dart_locomotion.supervisor import BestPolicy
+
+    best = BestPolicy()
+    policies = [ARSTrainer(ARSConfig(**TINY_ARS)).policy() for _ in range(3)]
+    assert best.offer(float("nan"), 1, policies[0]) is False  # a NaN is never the best
+    assert best.offer(5.0, 10, policies[0]) and best.offer(7.5, 20, policies[1])
+    assert best.offer(7.5, 30, policies[2]) is False and best.offer(-1.0, 40, policies[2]) is False
+    assert (best.value, best.steps, best.policy) == (7.5, 20, policies[1])
+    BestPolicy().save(tmp_path / "none.npz")  # nothing offered: nothing written
+    assert not BestPolicy.path(tmp_path / "none.npz").exists()
+    assert BestPolicy.load(tmp_path / "none.npz").policy is None
+    # A run's: every evaluation offered; the kept one is the history's maximum, and a
+    # resumed run knows it from the file beside the checkpoint.
+    ckpt = tmp_path / "ckpt.npz"
+    trainer = ARSTrainer(ARSConfig(**dict(TINY_ARS, max_steps=4000, eval_every=1)))
+    trainer.train(log=lambda _: None, checkpoint=ckpt)
+    returns = [h["return"] for h in trainer.history]
+    top = int(np.argmax(returns))
+    assert len(returns) >= 3 and trainer.best.value == returns[top]
+    assert trainer.best.steps == trainer.history[top]["steps"]
+    assert trainer.best.policy.weights is not trainer.weights  # a copy, not the live weights
+    assert trainer.evaluate() == returns[-1]
+    resumed = ARSTrainer.from_checkpoint(ckpt)
+    assert (resumed.best.value, resumed.best.steps) == (trainer.best.value, trainer.best.steps)
+    np.testing.assert_array_equal(resumed.best.policy.weights, trainer.best.policy.weights)
+
+
+def test_train_supervisor_keep_best_writes_the_best_evaluated_policy(tmp_path, capsys):
+    from dart_locomotion.ars_cli import main
+
+    ckpt, out = tmp_path / "ckpt.npz", tmp_path / "best.npz"
+    base = ["--env", "hopper", "--max-steps", "3000", "--eval-every", "1", "--final-episodes",
+            "2", "--alive-bonus", "0", "--checkpoint", str(ckpt)]  # fmt: skip
+    assert main([*base, "--keep", "best", "--out", str(out)]) == 0
+    meta = json.loads(out.with_suffix(".json").read_text())
+    returns = [h["return"] for h in meta["history"]]
+    top = int(np.argmax(returns))
+    assert meta["keep"] == "best" and meta["kept_eval_return"] == returns[top]
+    assert meta["kept_steps"] == meta["history"][top]["steps"] <= meta["steps"]
+    policy, _ = load_supervisor(out)
+    best = ARSTrainer.from_checkpoint(ckpt).best.policy
+    np.testing.assert_array_equal(policy.weights, best.weights)
+    # the written return is the kept policy's on the final seeds, not the evaluations' value
+    env = make_env("hopper", horizon=1000)
+    from dart_locomotion.ars import mean_return
+
+    assert meta["return"] == mean_return(env, best, episodes=2, seed=20_000)
+    assert "(best, at " in capsys.readouterr().out
+    # --keep last (the default) writes the policy training left
+    last = tmp_path / "last.npz"
+    assert main([*base, "--out", str(last)]) == 0
+    assert json.loads(last.with_suffix(".json").read_text())["keep"] == "last"
+    # a checkpoint without a kept policy (from before --keep): exit 2, saying what to do
+    ckpt.with_name(ckpt.name + ".best.npz").unlink()
+    capsys.readouterr()
+    assert main([*base, "--keep", "best", "--out", str(tmp_path / "x.npz")]) == 2
+    assert "--keep best: this run has no evaluation on record" in capsys.readouterr().err
+
+
 def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path):
     """The exported MLPPolicy is stable-baselines3's deterministic action on the same
     observations (VecNormalize's statistics, the tanh actor, the clip); a checkpoint resumes."""
@@ -97,8 +157,12 @@ def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path):
     expected, _ = trainer.model.predict(trainer.venv.normalize_obs(obs), deterministic=True)
     np.testing.assert_allclose(policy(obs), expected, atol=1e-5)
     assert np.all(np.abs(policy(obs)) <= 1.0)
+    returns = [h["return"] for h in trainer.history]
+    assert trainer.best.value == max(returns)  # every evaluation offered to the kept best
     resumed = PPOTrainer.from_checkpoint(tmp_path / "ppo.zip", max_steps=384)
     np.testing.assert_allclose(resumed.policy()(obs), policy(obs))
+    assert (resumed.best.value, resumed.best.steps) == (trainer.best.value, trainer.best.steps)
+    np.testing.assert_allclose(resumed.best.policy(obs), trainer.best.policy(obs))
     resumed.train(log=lambda _: None)
     assert resumed.steps == 384 and len(resumed.history) == 3
     saved = tmp_path / "sup.npz"

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from dart_locomotion.envs import action_limits, env_spec, make_env
-from dart_locomotion.supervisor import LinearPolicy
+from dart_locomotion.supervisor import BestPolicy, LinearPolicy
 
 __all__ = ["ARSConfig", "ARSTrainer", "RunningStat", "mean_return", "rollout_return"]
 
@@ -127,6 +127,7 @@ class ARSTrainer:
         self.updates = 0
         self.seconds = 0.0  # training wall time over all pieces of the run
         self.history: list[dict] = []  # evaluations: updates, steps, return
+        self.best = BestPolicy()  # the best-evaluated policy so far (train_supervisor --keep)
 
     # -- the policy ---------------------------------------------------------------------
     def policy(self, weights: np.ndarray | None = None) -> LinearPolicy:
@@ -188,6 +189,7 @@ class ARSTrainer:
                         "seconds": round(self.seconds, 2),
                     }
                 )
+                self.best.offer(last, self.steps, self.policy(self.weights.copy()))
                 log(
                     f"ars {self.config.env}: update {self.updates} steps {self.steps} "
                     f"return {last:.1f} ({self.seconds:.0f} s)"
@@ -218,6 +220,7 @@ class ARSTrainer:
             tmp, weights=self.weights, mean=self.stat.mean, m2=self.stat.m2, state=json.dumps(state)
         )
         tmp.replace(path)
+        self.best.save(path)
 
     @classmethod
     def from_checkpoint(cls, path: Path, *, max_steps: int | None = None) -> "ARSTrainer":
@@ -234,4 +237,5 @@ class ARSTrainer:
         trainer.steps, trainer.updates = state["steps"], state["updates"]
         trainer.seconds, trainer.history = state["seconds"], state["history"]
         trainer.rng.bit_generator.state = state["rng"]
+        trainer.best = BestPolicy.load(path)
         return trainer

@@ -12,7 +12,10 @@ steps.
 
 A second call with the same --checkpoint resumes the run where it stopped (a larger
 --max-steps extends it); --time-limit cuts one call into a piece of that many seconds.
-The supervisor is written only when --out is given, with its return over --final-episodes.
+The supervisor is written only when --out is given, with its return over --final-episodes
+(seeds 20000.., never the evaluations' 10000..): --keep last (default) writes the policy as
+training left it, --keep best the one with the best evaluation so far (kept beside the
+checkpoint as <checkpoint>.best.npz; PPO's return swings by thousands between evaluations).
 --n-directions, --n-top, --step-size, --noise-std and --alive-bonus override the environment's
 ARS settings (envs.ENVS) for a new run; a resumed run keeps its own, and exits 2 when one
 given differs from the checkpoint's.
@@ -23,7 +26,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from dart_locomotion.ars import ARSConfig, ARSTrainer
+from dart_locomotion.ars import ARSConfig, ARSTrainer, mean_return
 from dart_locomotion.envs import ENVS
 from dart_locomotion.supervisor import save_supervisor
 
@@ -39,6 +42,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--eval-every", type=int, default=10)
     parser.add_argument("--final-episodes", type=int, default=10)
     parser.add_argument("--out", type=Path, help="write the supervisor .npz (+ .json) here")
+    parser.add_argument(
+        "--keep",
+        choices=("last", "best"),
+        default="last",
+        help="which policy --out writes: the last or the best evaluated",
+    )
     for name, kind, what in SETTINGS:
         parser.add_argument(f"--{name.replace('_', '-')}", type=kind, help=f"{what}; default: "
                             "the environment's (envs.ENVS)")  # fmt: skip
@@ -125,7 +134,17 @@ def main(argv=None) -> int:
         log=lambda line: print(line, flush=True),
     )
     if args.out is not None:
-        final = trainer.evaluate(args.final_episodes, seed=20_000)
+        policy, kept = trainer.policy(), {"keep": "last", "kept_steps": trainer.steps}
+        if args.keep == "best":
+            if trainer.best.policy is None:
+                print("train_supervisor: --keep best: this run has no evaluation on record "
+                      "(a checkpoint from before --keep); use --keep last",
+                      file=sys.stderr)  # fmt: skip
+                return 2
+            policy = trainer.best.policy
+            kept = {"keep": "best", "kept_steps": trainer.best.steps,
+                    "kept_eval_return": trainer.best.value}  # fmt: skip
+        final = mean_return(trainer.env, policy, episodes=args.final_episodes, seed=20_000)
         metadata = {
             "env": args.env,
             "gym_id": ENVS[args.env].gym_id,
@@ -141,9 +160,11 @@ def main(argv=None) -> int:
             "command": "ros2 run dart_locomotion train_supervisor "
             + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv)),
             "history": trainer.history,
+            **kept,
         }
-        save_supervisor(trainer.policy(), args.out, metadata)
-        print(f"supervisor {args.out}: return {final:.1f} after {trainer.steps} steps")
+        save_supervisor(policy, args.out, metadata)
+        print(f"supervisor {args.out} ({kept['keep']}, at {kept['kept_steps']} steps): return "
+              f"{final:.1f} after {trainer.steps} steps")  # fmt: skip
     return 0
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from dart_locomotion.ars import mean_return
 from dart_locomotion.envs import action_limits, env_spec, make_env
-from dart_locomotion.supervisor import MLPPolicy
+from dart_locomotion.supervisor import BestPolicy, MLPPolicy
 
 __all__ = ["PPOConfig", "PPOTrainer", "mlp_from_sb3"]
 
@@ -89,6 +89,7 @@ class PPOTrainer:
             self.model, self.venv = _model, _venv
         self.seconds = 0.0
         self.history: list[dict] = []
+        self.best = BestPolicy()
 
     @property
     def steps(self) -> int:
@@ -121,6 +122,7 @@ class PPOTrainer:
             self.history.append(
                 {"steps": self.steps, "return": last, "seconds": round(self.seconds, 2)}
             )
+            self.best.offer(last, self.steps, self.policy())
             log(f"ppo {cfg.env}: steps {self.steps} return {last:.1f} ({self.seconds:.0f} s)")
             if checkpoint is not None:
                 self.save_checkpoint(checkpoint)
@@ -136,6 +138,7 @@ class PPOTrainer:
         self.venv.save(str(path) + ".vecnorm.pkl")
         state = {"config": asdict(self.config), "seconds": self.seconds, "history": self.history}
         Path(str(path) + ".json").write_text(json.dumps(state, indent=1) + "\n")
+        self.best.save(path)
 
     @classmethod
     def from_checkpoint(cls, path: Path, *, max_steps: int | None = None) -> "PPOTrainer":
@@ -154,4 +157,5 @@ class PPOTrainer:
         model = PPO.load(path, env=venv, device="cpu")
         trainer = cls(config, _model=model, _venv=venv)
         trainer.seconds, trainer.history = state["seconds"], state["history"]
+        trainer.best = BestPolicy.load(path)
         return trainer

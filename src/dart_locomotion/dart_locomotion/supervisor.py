@@ -13,7 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["SUPERVISOR_DIR", "LinearPolicy", "MLPPolicy", "load_supervisor", "save_supervisor"]
+__all__ = [
+    "SUPERVISOR_DIR",
+    "BestPolicy",
+    "LinearPolicy",
+    "MLPPolicy",
+    "load_supervisor",
+    "save_supervisor",
+]
 
 SUPERVISOR_DIR = Path(__file__).resolve().parent / "supervisors"
 
@@ -106,22 +113,66 @@ def load_supervisor(name_or_path: str | Path) -> tuple[LinearPolicy | MLPPolicy,
     if not path.exists():
         raise FileNotFoundError(f"no supervisor at {path}; train one with train_supervisor")
     with np.load(path) as data:
-        if "w0" in data:
-            n = sum(1 for k in data.files if k.startswith("w"))
-            policy = MLPPolicy(
-                layers=[(data[f"w{i}"], data[f"b{i}"]) for i in range(n)],
-                obs_mean=data["obs_mean"],
-                obs_std=data["obs_std"],
-                obs_clip=float(data["obs_clip"]),
-                limits=data["limits"],
-            )
-        else:
-            policy = LinearPolicy(
-                weights=data["weights"],
-                obs_mean=data["obs_mean"],
-                obs_std=data["obs_std"],
-                limits=data["limits"],
-            )
+        policy = _from_arrays(data)
     meta_path = path.with_suffix(".json")
     metadata = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     return policy, metadata
+
+
+def _from_arrays(data) -> LinearPolicy | MLPPolicy:
+    """The policy of an .npz written from its `arrays()`."""
+    if "w0" in data:
+        n = sum(1 for k in data.files if k.startswith("w"))
+        return MLPPolicy(
+            layers=[(data[f"w{i}"], data[f"b{i}"]) for i in range(n)],
+            obs_mean=data["obs_mean"],
+            obs_std=data["obs_std"],
+            obs_clip=float(data["obs_clip"]),
+            limits=data["limits"],
+        )
+    return LinearPolicy(
+        weights=data["weights"],
+        obs_mean=data["obs_mean"],
+        obs_std=data["obs_std"],
+        limits=data["limits"],
+    )
+
+
+class BestPolicy:
+    """The best-evaluated policy of a training run so far: `offer` it every evaluation.
+
+    A training return is noisy from one evaluation to the next (PPO's with its constant
+    learning rate swings by thousands), so `train_supervisor --keep best` writes this one
+    rather than the last. It is kept beside a checkpoint as `<checkpoint>.best.npz`, so that
+    a resumed run still knows it."""
+
+    def __init__(self):
+        self.value, self.steps, self.policy = -math.inf, None, None
+
+    def offer(self, value: float, steps: int, policy) -> bool:
+        """Keep `policy` when `value` is the best so far (a NaN never is); True if kept."""
+        if not value > self.value:
+            return False
+        self.value, self.steps, self.policy = float(value), int(steps), policy
+        return True
+
+    @staticmethod
+    def path(checkpoint: Path) -> Path:
+        return Path(str(checkpoint) + ".best.npz")
+
+    def save(self, checkpoint: Path) -> None:
+        if self.policy is None:
+            return
+        path = self.path(checkpoint)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, best_return=self.value, best_steps=self.steps, **self.policy.arrays())
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, checkpoint: Path) -> "BestPolicy":
+        """The one kept beside `checkpoint`; none kept (an older run's) when there is no file."""
+        best, path = cls(), cls.path(checkpoint)
+        if path.exists():
+            with np.load(path) as data:
+                best.offer(float(data["best_return"]), int(data["best_steps"]), _from_arrays(data))
+        return best
