@@ -368,6 +368,45 @@ def test_the_cli_writes_raw_results_a_summary_and_a_figure(tmp_path):
     assert main(args) == 0  # existing seeds are kept, the figure redrawn
 
 
+def test_the_cli_takes_a_weight_decay_and_keeps_results_made_before_it(tmp_path, capsys):
+    """--weight-decay fits the learner with AdamW (0: Adam, as every committed run); a raw
+    result written before the field existed is the same config (its default), so it is kept."""
+    from dart_locomotion.cli import main
+
+    out = tmp_path / "run"
+    args = ["--envs", "hopper", "--seeds", "0", "--iterations", "2", "--methods", "bc",
+            "--fit-steps", "20", "--eval-episodes", "1", "--horizon", "50",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
+    path = out / "raw" / "hopper_seed0.json"
+    record = json.loads(path.read_text())
+    assert record["config"]["fit"]["weight_decay"] == 0.0
+    del record["config"]["fit"]["weight_decay"]  # as written before the field existed
+    path.write_text(json.dumps(record))
+    capsys.readouterr()
+    assert main(args) == 0
+    assert f"{path}: kept" in capsys.readouterr().out
+    assert main([*args, "--weight-decay", "0.01"]) == 2  # another config: refused, not mixed
+    assert "was made with another config" in capsys.readouterr().err
+    assert main([*args, "--weight-decay", "1500", "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert "fit weight_decay must be >= 0 and below 1/learning_rate (1000); got 1500" in err
+
+
+def test_weight_decay_shrinks_the_fitted_weights():
+    from dart_locomotion.learner import FitConfig, fit_policy
+
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(200, 5)), np.tanh(rng.normal(size=(200, 2)))
+    limits = np.ones(2)
+    plain, _ = fit_policy(x, y, limits, FitConfig(steps=300), seed=0)
+    again, _ = fit_policy(x, y, limits, FitConfig(steps=300, weight_decay=0.0), seed=0)
+    decayed, _ = fit_policy(x, y, limits, FitConfig(steps=300, weight_decay=0.5), seed=0)
+    norm = lambda p: sum(float(np.sum(w**2)) for w, _ in p.layers)  # noqa: E731
+    np.testing.assert_array_equal(again.layers[0][0], plain.layers[0][0])  # 0: plain Adam
+    assert norm(decayed) < 0.9 * norm(plain)
+
+
 def test_the_cli_runs_another_supervisor_file_for_one_environment(tmp_path, capsys):
     from dart_locomotion.cli import main
 

@@ -55,6 +55,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument("--horizon", type=int, default=1000)
     parser.add_argument("--fit-steps", type=int, default=FitConfig().steps)
+    parser.add_argument(
+        "--weight-decay",
+        type=float,
+        default=FitConfig().weight_decay,
+        help="the learner's AdamW decay (0: Adam, the paper's)",
+    )
     parser.add_argument("--quick", action="store_true", help="the test size: seconds a method")
     parser.add_argument("--supervisor", type=Path, help="a supervisor .npz; default: the "
                         "committed one of the environment")  # fmt: skip
@@ -84,7 +90,7 @@ def make_config(args, env: str, seed: int) -> ProtocolConfig:
         config,
         eval_episodes=args.eval_episodes,
         horizon=args.horizon,
-        fit=FitConfig(steps=args.fit_steps),
+        fit=FitConfig(steps=args.fit_steps, weight_decay=args.weight_decay),
     )
 
 
@@ -109,10 +115,15 @@ def main(argv=None) -> int:
     for env in args.envs:
         for seed in args.seeds:
             path = raw / f"{env}_seed{seed}.json"
-            config = make_config(args, env, seed)
+            try:
+                config = make_config(args, env, seed)
+            except ValueError as error:
+                print(f"locomotion: {error}", file=sys.stderr)
+                return 2
             if path.exists() and not args.overwrite:
                 record = json.loads(path.read_text())
-                if record["config"] != json.loads(json.dumps(config.to_dict())):
+                kept = ProtocolConfig.from_dict(record["config"]).to_dict()  # today's defaults
+                if json.loads(json.dumps(kept)) != json.loads(json.dumps(config.to_dict())):
                     print(
                         f"{path} was made with another config; use --overwrite or another --out",
                         file=sys.stderr,

@@ -27,6 +27,7 @@ class FitConfig:
     layers: int = 2  # hidden layers
     steps: int = 2000  # full-batch Adam steps per fit
     learning_rate: float = 1e-3  # Adam's step size
+    weight_decay: float = 0.0  # AdamW's decoupled decay (x lr a step); 0: plain Adam, as ever
 
     def __post_init__(self):
         for name in ("hidden", "layers", "steps"):
@@ -34,6 +35,9 @@ class FitConfig:
                 raise ValueError(f"fit {name} must be >= 1; got {getattr(self, name)}")
         if self.learning_rate <= 0:
             raise ValueError(f"fit learning_rate must be positive; got {self.learning_rate}")
+        if not (self.weight_decay >= 0 and self.weight_decay * self.learning_rate < 1):
+            raise ValueError(f"fit weight_decay must be >= 0 and below 1/learning_rate "
+                             f"({1 / self.learning_rate:g}); got {self.weight_decay}")  # fmt: skip
 
 
 def _network(obs_dim: int, act_dim: int, config: FitConfig) -> nn.Sequential:
@@ -62,7 +66,12 @@ def fit_policy(
     net = _network(states.shape[1], labels.shape[1], config)
     x = torch.from_numpy((states - mean) / std)
     y = torch.from_numpy(labels)
-    optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    if config.weight_decay:
+        optimizer = torch.optim.AdamW(
+            net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+        )
+    else:
+        optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
     for _ in range(config.steps):
         optimizer.zero_grad()
         loss = ((net(x) - y) ** 2).sum(dim=1).mean()
