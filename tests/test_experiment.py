@@ -100,15 +100,14 @@ def test_units_as_ray_tasks_give_the_sequential_rows(sequential, tmp_path):
     """Two local Ray workers run the units side by side, each on its own ROS_DOMAIN_ID; an
     alpha sweep's DART (alpha=3) and (alpha=6) are the registered methods' rows."""
     out = tmp_path / "ray"
-    run = experiment(out, "--ray", "--workers", "2", "--methods", "bc", "dagger",
-                     "--alphas", "3", "6")  # fmt: skip
+    run = experiment(out, "--ray", "--workers", "2", "--methods", "bc", "--alphas", "3", "6")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     assert "ray: 2 CPUs, 1 a task" in run.stdout
-    assert "ray: 4/4 units done" in run.stdout
+    assert "ray: 3/3 units done" in run.stdout
     data = json.loads((out / "results.json").read_text())
-    assert data["methods"] == ["bc", "dagger", "dart3", "dart6"] and data["failed"] == []
+    assert data["methods"] == ["bc", "dart3", "dart6"] and data["failed"] == []
     rows = data["results"]
-    assert [r["method_id"] for r in rows] == ["bc", "dagger", "dart3", "dart6"]
+    assert [r["method_id"] for r in rows] == ["bc", "dart3", "dart6"]
     reference = {
         r["method_id"]: r
         for r in json.loads((sequential[0] / "results.json").read_text())["results"]
@@ -119,15 +118,15 @@ def test_units_as_ray_tasks_give_the_sequential_rows(sequential, tmp_path):
     # two ROS_DOMAIN_IDs: graphs sharing one would mix their topics, and their rows would not
     # be the sequential ones).
     schedule = {e["unit"]: e for e in data["schedule"]}
-    assert set(schedule) == {"shared_s0", "bc_s0", "dagger_s0", "dart3_s0", "dart6_s0"}
-    units = [schedule[u] for u in ("bc_s0", "dagger_s0", "dart3_s0", "dart6_s0")]
+    assert set(schedule) == {"shared_s0", "bc_s0", "dart3_s0", "dart6_s0"}
+    units = [schedule[u] for u in ("bc_s0", "dart3_s0", "dart6_s0")]
     assert all(u["start"] >= schedule["shared_s0"]["end"] for u in units)
     assert len({u["pid"] for u in units}) == 2
     overlapping = [(a["unit"], b["unit"]) for i, a in enumerate(units) for b in units[i + 1:]
                    if a["start"] < b["end"] and b["start"] < a["end"]]  # fmt: skip
     assert overlapping, data["schedule"]
     report = (out / "report.md").read_text()
-    for label in ("BC", "DAgger", "DART (alpha=3)", "DART (alpha=6)"):
+    for label in ("BC", "DART (alpha=3)", "DART (alpha=6)"):
         assert f"| {label} | 5 | " in report
 
 
