@@ -71,7 +71,16 @@ def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
     heard = [s for s in stamps if s >= min(probe.commands)]
     assert len(heard) >= len(stamps) - 10, (len(heard), len(stamps))
     assert len(answered) >= len(heard) - 3
-    assert set(probe.commands) <= set(probe.labels) <= set(stamps)
+    # Each stream counted from its own first message: the teleop's and the sim's writers may
+    # match the probe's readers a step or two late too (under load the stamp-0 label was
+    # once missed while its command came).
+    first_label, first_image = min(probe.labels), min(stamps)
+    early = [s for s in probe.commands if s < first_label] + [
+        s for s in probe.labels if s < first_image
+    ]
+    assert len(early) <= 3, early
+    assert {s for s in probe.commands if s >= first_label} <= set(probe.labels)
+    assert {s for s in probe.labels if s >= first_image} <= set(stamps)
     for s in answered:
         np.testing.assert_allclose(probe.commands[s], probe.labels[s])  # mode none
     assert np.all(np.diff(probe.clock) >= 0) and probe.clock[-1] > probe.clock[0]
