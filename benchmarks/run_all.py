@@ -70,6 +70,7 @@ BENCHMARKS = (
     Bench("recorder_throughput", smoke="--fast-seconds 2 --seconds 3 --rates 100", timeout=600),
     Bench("stopped_reader", smoke="--image 32", timeout=300, quick=True),
     Bench("discovery", smoke="--rounds 1", timeout=600, quick=True),
+    Bench("teleop_idle_cpu", smoke="--rounds 1 --warmup 1 --seconds 2", timeout=300, quick=True),
     Bench("trainer_throughput", smoke="--images 200 --repeats 1 --epochs 1", timeout=1200),
     Bench("keyboard_latency", smoke="--trials 2", timeout=600),
     Bench("joy_latency", smoke="--trials 2 --pings 20", timeout=600),

@@ -38,6 +38,23 @@ def test_a_held_command_lasts_its_hold_then_is_zero():
     assert held.current()[0] == 0.1
 
 
+def test_a_held_command_says_how_long_it_has_left():
+    clock = FakeClock()
+    held = HeldCommand(clock=clock)
+    assert held.time_left() == math.inf  # nothing held
+    held.set([0.1, 0.0, 0.0], hold=0.5)
+    clock.now = 0.2
+    assert held.time_left() == pytest.approx(0.3)
+    clock.now = 0.7
+    assert held.time_left() == 0.0  # ran out; current() zeroes it
+    held.current()
+    assert held.time_left() == math.inf
+    held.set([0.1, 0.0, 0.0])  # no hold: nothing runs out
+    assert held.time_left() == math.inf
+    held.set([0.0, 0.0, 0.0], hold=0.5)  # a zero command: nothing to stop
+    assert held.time_left() == math.inf
+
+
 def test_a_held_command_is_clipped_and_a_bad_one_refused_naming_the_field():
     held = HeldCommand()
     assert held.set([5.0, -5.0, 1.0]).tolist() == [0.2, -0.2, 0.2]

@@ -13,8 +13,10 @@ into labels on the contract's terms:
   operator sees), stamped like that observation, so the recorder pairs it with its image;
 - at once, stamped like the latest observation, whenever the command changes: a release or a
   timeout reaches `hsr/cmd_vel` without waiting for the next frame;
-- zero once a command's `hold` runs out (no key for a timeout, a stale Joy): checked every
-  POLL_PERIOD, so a timeout is seen at most that late; zero while paused; zero on close.
+- zero once a command's `hold` runs out (no key for a timeout, a stale Joy): a steady-clock
+  timer is set to the hold's end and cancelled while nothing can run out (the 100 Hz poll
+  it replaced kept an idle teleop with the simulated human at 17% of a core; now 1.7%, as
+  with the algorithmic source, 1.4%); zero while paused; zero on close.
 
 `HeldCommand` is the ROS-free core (a clock is injected for tests).
 """
@@ -25,6 +27,7 @@ import threading
 import time
 
 import numpy as np
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
@@ -33,9 +36,9 @@ from dart_interface.actions import limits as action_limits
 from dart_interface.messages import stamp_key
 from dart_interface.params import ParamSpec
 
-__all__ = ["POLL_PERIOD", "HeldCommand", "HumanSource"]
+__all__ = ["HeldCommand", "HumanSource"]
 
-POLL_PERIOD = 0.01  # s between expiry checks
+EXPIRY_SLACK_NS = 1_000_000  # the expiry timer fires this late, so that the hold has run out
 
 
 class HeldCommand:
@@ -71,6 +74,13 @@ class HeldCommand:
             self._action, self._expires = np.zeros(len(self.limits)), math.inf
             self.input = reason
 
+    def time_left(self) -> float:
+        """Seconds until the held command runs out (0 if it has); inf while none can."""
+        with self._lock:
+            if not self._action.any() or math.isinf(self._expires):
+                return math.inf
+            return max(0.0, self._expires - self.clock())
+
     def current(self) -> np.ndarray:
         """The command in force now (a copy): zero once the hold ran out."""
         with self._lock:
@@ -105,7 +115,8 @@ class HumanSource:
                                  qos.SENSOR_QOS)  # fmt: skip
         # A command set from another thread wakes the executor at once through this.
         self._wake = node.create_guard_condition(self._flush)
-        node.create_timer(POLL_PERIOD, self._flush)
+        self._expiry = node.create_timer(1.0, self._flush, clock=Clock(
+            clock_type=ClockType.STEADY_TIME), autostart=False)  # fmt: skip
 
     # --- what devices call (any thread) -------------------------------------------------
     def set_command(self, action, *, hold: float = math.inf, input: str = "") -> None:
@@ -158,6 +169,22 @@ class HumanSource:
         action = self._action()
         if self.stamp is not None and (self.sent is None or not np.array_equal(action, self.sent)):
             self._send(action)
+        self._arm()
+
+    def _arm(self) -> None:
+        """The next expiry check at the held command's end; none while nothing can run out.
+        On the executor's thread only (from _flush), like every use of the timer."""
+        left = self.held.time_left()
+        if math.isinf(left):
+            self._expiry.cancel()
+            return
+        self._expiry.timer_period_ns = int(left * 1e9) + EXPIRY_SLACK_NS
+        self._expiry.reset()
+
+    @property
+    def expiry_armed(self) -> bool:
+        """Whether an expiry check is pending (what the tests see)."""
+        return not self._expiry.is_canceled()
 
     def _action(self) -> np.ndarray:
         action = self.held.current()
