@@ -11,7 +11,6 @@ hard death (Ctrl-\\ elsewhere; its default action, re-raised after restoring: no
 but the terminal is given back, kitty flags popped).
 """
 
-import contextlib
 import os
 import resource
 import signal
@@ -438,8 +437,14 @@ class PtyTeleop(Process):
         return self.probe.labels[-1]
 
     def wait_exit(self, timeout=30.0) -> int:
-        with contextlib.suppress(subprocess.TimeoutExpired):
+        """Its exit code once it ended on its own; a failure (after stopping it) if it did not
+        within `timeout` s: a stop() here would end it anyway and hide that."""
+        try:
             self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.stop()
+            pytest.fail(f"the teleop did not end on its own within {timeout:g} s:\n"
+                        f"{self.log()[-3000:]}")  # fmt: skip
         return self.stop()
 
     def stop(self, timeout: float = 10.0) -> int:
@@ -453,8 +458,10 @@ class PtyTeleop(Process):
 
 def _no_core_dumps():
     """The teleop's preexec: default signals (a pytest started as `cmd &` from a script
-    ignores SIGINT and SIGQUIT, and its children would too), and no core file."""
+    ignores SIGINT and SIGQUIT, and its children would too; one under nohup ignores SIGHUP,
+    which the teleop then leaves ignored, as nohup asks), and no core file."""
     default_signals()
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)  # the SSH drop the SIGHUP test plays
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))  # the SIGQUIT test's death dumps nothing
 
 
