@@ -7,11 +7,14 @@ import subprocess
 
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
 from rosbags.highlevel import AnyReader
 
 from dart_bringup.launch import NodeProcess
 from dart_bringup.probe import SimProbe
+from dart_interface import names, qos
 from dart_interface.manifest import read_manifest
+from dart_interface.status import TeleopStatus
 from dart_teleop.bag import TYPESTORE
 from dart_trainer.checkpoint import load_checkpoint
 from dart_trainer.dataset import load_session
@@ -64,11 +67,26 @@ def test_two_namespaced_robots_collect_in_parallel_and_train_together(
     graphs = {ns: robot_nodes(ns, data, logs, domain, seed=3 + 10 * i)
               for i, ns in enumerate(ROBOTS)}  # fmt: skip
     probes = {ns: SimProbe(context) for ns, context in zip(ROBOTS, robot_contexts, strict=True)}
+    teleops = {ns: {} for ns in ROBOTS}  # the latest teleop status per robot
+    for namespace, probe in probes.items():
+        probe.subscribe(DiagnosticStatus, names.TELEOP_STATUS,
+                        lambda msg, ns=namespace: teleops[ns].update(
+                            status=TeleopStatus.from_msg(msg)), qos.LATCHED_QOS)  # fmt: skip
     try:
         for namespace, probe in probes.items():
             assert probe.node.get_namespace() == namespace
             probe.wait_recorder(topics=tuple(f"{namespace}/{t}" for t in CONTRACT), timeout=60)
             assert probe.spin_until(lambda p=probe: p.hears("hsr/episode"), 30)
+            # The teleop's label writer matched with the recorder and the injector, seen from
+            # its own side (what the graphs' driver waits for: label_listeners): the
+            # recorder's side alone once let a first label miss the bag (1 image without a
+            # label in a fresh-clone CI run).
+            assert probe.spin_until(
+                lambda ns=namespace: (
+                    "status" in teleops[ns] and teleops[ns]["status"].listeners >= 2
+                ),
+                60,
+            ), teleops[namespace]
         for k in range(EPISODES):  # both robots run each episode at once
             for probe in probes.values():
                 probe.reset()
