@@ -15,7 +15,7 @@ into labels on the contract's terms:
   timeout reaches `hsr/cmd_vel` without waiting for the next frame;
 - zero once a command's `hold` runs out (no key for a timeout, a stale Joy): a steady-clock
   timer is set to the hold's end and cancelled while nothing can run out (the 100 Hz poll
-  it replaced kept an idle teleop with the simulated human at 17% of a core; now 1.7%, as
+  it replaced kept an idle teleop with the simulated human at 17% of a core; now 1.6%, as
   with the algorithmic source, 1.4%); zero while paused; zero on close.
 
 `HeldCommand` is the ROS-free core (a clock is injected for tests).
