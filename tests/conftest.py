@@ -1,21 +1,23 @@
 """Shared fixtures: a ROS domain of the test's own, and an rclpy context on it; and a guard
 that turns a hung test into a failure with a diagnosis instead of a stalled suite.
 
-The guard (autouse): a test still running `DART_TEST_LIMIT` seconds (420) after it started
-gets a report on the real stderr (the test's name, every process it started with its CPU
-share, and gdb's native backtraces of the busiest few), then every such process is SIGKILLed,
-so that whatever the test waits on returns and it fails. If the test is still not done
-`DART_TEST_GRACE` seconds (120) later, its own main thread is stuck (in C code, holding the
-GIL): faulthandler prints every thread's Python stack and ends the run with exit code 1.
+The guard (autouse) tells a watchdog process (hang_watchdog.py) when each test begins and
+ends. A test still running `DART_TEST_LIMIT` seconds (420) after it began gets a report on
+the run's real stdout and stderr (the test's name, every process below pytest with its CPU
+share, pytest's own threads with their kernel wait channels, and gdb's native backtraces of
+pytest and of the busiest few below it); then every process below pytest is SIGKILLed, so
+that whatever the test waits on returns, and the test fails. If it is still not done
+`DART_TEST_GRACE` seconds (120) later, pytest's main thread is stuck (in C code, holding the
+GIL, where no thread of pytest's own could act): SIGABRT, faulthandler prints every thread's
+Python stack, and the run ends. A process of its own, because rclpy holds the GIL in every
+call but a wait set's wait: a Fast DDS call that never returns freezes every Python thread.
 """
 
-import contextlib
-import faulthandler
 import os
-import shutil
-import signal
 import subprocess
-import threading
+import sys
+import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -24,10 +26,8 @@ from dart_bringup.shm import clean_zombie_segments
 
 TEST_LIMIT = float(os.environ.get("DART_TEST_LIMIT", "420"))
 TEST_GRACE = float(os.environ.get("DART_TEST_GRACE", "120"))
-BACKTRACES = 3  # processes whose native stacks the report shows, busiest first
-REPORT_BUDGET = 200  # s the report may take (gdb on BACKTRACES processes, 60 s each at most)
-_stderr = None  # the run's real stderr, duplicated before any test's capture
-_arming = threading.Lock()  # the backstop is armed by the watcher, disarmed by the teardown
+_watchdog: subprocess.Popen | None = None
+_fired = Path(tempfile.gettempdir()) / f"dart-hang-guard-{os.getpid()}"  # the watchdog's mark
 
 
 @pytest.fixture
@@ -48,8 +48,23 @@ def ros_context(domain):
 
 
 def pytest_configure(config):
-    global _stderr
-    _stderr = os.fdopen(os.dup(2), "w", buffering=1)  # global capture is suspended here
+    """Start the watchdog with the run's real stdout and stderr (global capture is suspended
+    here); it ends when pytest does (EOF on its stdin)."""
+    global _watchdog
+    out, err = os.dup(1), os.dup(2)
+    _watchdog = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("hang_watchdog.py")), str(os.getpid()),
+         str(TEST_LIMIT), str(TEST_GRACE), str(_fired)],
+        stdin=subprocess.PIPE, stdout=out, stderr=err, start_new_session=True,
+    )  # fmt: skip
+    os.close(out)
+    os.close(err)
+
+
+def pytest_unconfigure(config):
+    if _watchdog is not None:
+        _watchdog.stdin.close()
+        _watchdog.wait(timeout=30)
 
 
 def pytest_sessionfinish(session, exitstatus):
@@ -58,94 +73,26 @@ def pytest_sessionfinish(session, exitstatus):
     clean_zombie_segments()
 
 
-@pytest.fixture(autouse=True)
-def _hang_guard(request):
-    done = threading.Event()
-    fired = threading.Event()
-    watcher = threading.Thread(target=_watch, args=(request.node.nodeid, done, fired),
-                               daemon=True)  # fmt: skip
-    watcher.start()
-    yield
-    with _arming:
-        done.set()
-        faulthandler.cancel_dump_traceback_later()
-    if fired.is_set():
-        pytest.fail(f"hung: still running after DART_TEST_LIMIT={TEST_LIMIT:g} s; the hang "
-                    "guard's report is on stderr", pytrace=False)  # fmt: skip
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """A test's time runs from its setup (module fixtures' included) to its teardown's end."""
+    _tell(f"start\t{item.nodeid}")
+    return (yield)
 
 
-def _watch(test: str, done: threading.Event, fired: threading.Event) -> None:
-    if done.wait(TEST_LIMIT):
-        return
-    with _arming:  # not after the test's teardown has disarmed it
-        if done.is_set():
-            return
-        fired.set()  # armed at once, in case this thread never runs again; re-armed below
-        faulthandler.dump_traceback_later(TEST_GRACE + REPORT_BUDGET, exit=True, file=_stderr)
-    pids = descendants(os.getpid())
-    out = [f"\n=== hang guard: {test} still running after {TEST_LIMIT:g} s; its processes:"]
-    out += [_ps(pids)]
-    if shutil.which("gdb"):
-        for pid in _busiest(pids)[:BACKTRACES]:
-            out += [f"--- native backtrace of pid {pid}:", _backtrace(pid)]
-    out += [f"=== hang guard: SIGKILL to {sorted(pids)}; the test fails\n"]
-    _stderr.write("\n".join(out))
-    for pid in pids:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
-    with _arming:
-        if not done.is_set():
-            faulthandler.dump_traceback_later(TEST_GRACE, exit=True, file=_stderr)
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    report = yield
+    if call.when == "teardown":
+        _tell("end")
+        if _fired.exists():
+            _fired.unlink()
+            report.outcome = "failed"
+            report.longrepr = (f"hung: still running after DART_TEST_LIMIT={TEST_LIMIT:g} s; "
+                               "the hang guard's report is on stdout and stderr")  # fmt: skip
+    return report
 
 
-def descendants(root: int) -> set[int]:
-    """Every living process below `root` (by parent pid, from /proc)."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                stat = f.read()
-        except OSError:
-            continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        children.setdefault(ppid, []).append(int(entry))
-    found, todo = set(), [root]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            if child not in found:
-                found.add(child)
-                todo.append(child)
-    return found
-
-
-def _ps(pids: set[int]) -> str:
-    if not pids:
-        return "(none)"
-    run = subprocess.run(["ps", "-o", "pid,ppid,stat,pcpu,etime,args", "-p",
-                          ",".join(map(str, sorted(pids)))],
-                         capture_output=True, text=True, timeout=30)  # fmt: skip
-    return run.stdout
-
-
-def _busiest(pids: set[int]) -> list[int]:
-    ticks = {}
-    for pid in pids:
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-            ticks[pid] = int(fields[11]) + int(fields[12])  # utime + stime
-        except OSError:
-            continue
-    return sorted(ticks, key=ticks.get, reverse=True)
-
-
-def _backtrace(pid: int) -> str:
-    try:
-        run = subprocess.run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 12"],
-                             capture_output=True, text=True, timeout=60)  # fmt: skip
-    except subprocess.TimeoutExpired:
-        return "(gdb timed out)"
-    lines = [ln for ln in run.stdout.splitlines() if ln.startswith(("#", "Thread"))]
-    return "\n".join(lines[:400]) or run.stderr[-2000:]
+def _tell(line: str) -> None:
+    _watchdog.stdin.write(line.encode() + b"\n")
+    _watchdog.stdin.flush()

@@ -1,7 +1,8 @@
-"""The suite's hang guard (conftest.py): a test that waits forever on a process it started
-fails with a report naming it and the process, which is killed; a test whose own main thread
-never comes back ends the run with every thread's stack. Run in an inner pytest with short
-limits, on a copy of the suite's conftest."""
+"""The suite's hang guard (conftest.py, hang_watchdog.py): a test that waits forever on a
+process it started fails with a report naming it and the process, which is killed; so does a
+module fixture's; a test whose main thread is stuck in C code holding the GIL (what a Fast DDS
+call that never returns does to rclpy) ends the run with every thread's stack. Run in an
+inner pytest with short limits, on a copy of the suite's conftest and watchdog."""
 
 import os
 import shutil
@@ -9,11 +10,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-CONFTEST = Path(__file__).with_name("conftest.py")
+HERE = Path(__file__).parent
 
 
 def inner_pytest(tmp_path, body: str, limit="2", grace="3"):
-    shutil.copy(CONFTEST, tmp_path / "conftest.py")
+    for name in ("conftest.py", "hang_watchdog.py"):
+        shutil.copy(HERE / name, tmp_path / name)
     (tmp_path / "test_inner.py").write_text(body)
     env_args = {"DART_TEST_LIMIT": limit, "DART_TEST_GRACE": grace}
     return subprocess.run(
@@ -43,25 +45,49 @@ def test_after_it():
     assert "sleep 987" in out  # the process table names what it waited on
     assert "2 passed, 1 error" in out  # the hung one errs in teardown; the next one runs
     assert "hung: still running after DART_TEST_LIMIT=2 s" in out
+    assert "native backtrace of pytest" in out  # where pytest itself was
     left = subprocess.run(["pgrep", "-f", "sleep 987"], capture_output=True, text=True)
     assert left.stdout == "", left.stdout
 
 
-def test_a_stuck_main_thread_ends_the_run_with_its_stack(tmp_path):
+def test_a_hung_module_fixture_fails_its_first_test(tmp_path):
     run = inner_pytest(
         tmp_path,
         """
-def spin():
-    while True:
-        pass
+import subprocess
+import pytest
+
+@pytest.fixture(scope="module")
+def stuck():
+    subprocess.run(["sleep", "986"])
+
+def test_uses_it(stuck):
+    pass
+""",
+    )
+    out = run.stdout + run.stderr
+    assert run.returncode == 1, out
+    assert "hang guard: test_inner.py::test_uses_it still running after 2 s" in out
+    assert "sleep 986" in out and "1 passed, 1 error" in out
+
+
+def test_a_main_thread_stuck_holding_the_gil_ends_the_run_with_its_stack(tmp_path):
+    run = inner_pytest(
+        tmp_path,
+        """
+import ctypes
+
+def hold_the_gil():
+    ctypes.PyDLL(None).sleep(985)  # a C call that keeps the GIL, as rclpy's calls do
 
 def test_never_returns():
-    spin()
+    hold_the_gil()
 """,
         grace="2",
     )
     out = run.stdout + run.stderr
-    assert run.returncode == 1, out
-    assert "hang guard: test_inner.py::test_never_returns still running" in out
-    assert "Timeout (0:00:02)!" in out  # faulthandler's dump, then its exit
-    assert "in spin" in out and "test_never_returns" in out
+    assert run.returncode == -6, out  # SIGABRT, after faulthandler's dump
+    assert "hang guard: test_inner.py::test_never_returns still running after 2 s" in out
+    assert "pytest's main thread is stuck" in out
+    assert "Fatal Python error: Aborted" in out
+    assert "in hold_the_gil" in out and "test_never_returns" in out

@@ -1,0 +1,168 @@
+"""The suite's hang watchdog: a process of its own beside pytest (started by conftest.py), so
+that it sees a hang even when pytest's main thread is stuck in C code holding the GIL (rclpy
+holds it in every call but a wait set's wait: a Fast DDS call that never returns freezes
+every Python thread of the process, a watcher thread included).
+
+    python hang_watchdog.py PYTEST_PID LIMIT GRACE FIRED_FILE
+
+Reads lines from stdin: `start<TAB>nodeid` when a test begins, `end` when it is done; EOF
+when pytest exits (the watchdog then exits too). A test still running LIMIT seconds after it
+began gets a report on stdout (the run's real one): its name, every process below pytest
+with its CPU, the threads of pytest itself with their kernel wait channel, and gdb's native
+backtraces of pytest and of the busiest few below it. Then FIRED_FILE is written (the test's
+teardown fails it), and every process below pytest is SIGKILLed, so that whatever the test
+waits on returns. A test still not done GRACE seconds later has a main thread that cannot
+come back: SIGABRT to pytest, whose faulthandler prints every thread's Python stack, and the
+run ends.
+"""
+
+import contextlib
+import os
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+BACKTRACES = 3  # processes below pytest whose native stacks the report shows, busiest first
+GDB_TIMEOUT = 60
+
+
+def main(pytest_pid: int, limit: float, grace: float, fired_file: str) -> None:
+    lines = Lines(sys.stdin.buffer.raw)
+    test, deadline = None, None
+    while True:
+        timeout = None if deadline is None else deadline - time.monotonic()
+        line = lines.next(timeout)
+        if line is None:  # the deadline passed with the test still running
+            fire(pytest_pid, test, limit, fired_file)
+            line = lines.next(grace)  # its teardown's `end` comes before any next `start`
+            if line is None:
+                abort(pytest_pid, test, grace)
+                return
+        if line == "":  # EOF: pytest is gone
+            return
+        if line.startswith("start\t"):
+            test, deadline = line.split("\t", 1)[1], time.monotonic() + limit
+        elif line == "end":
+            test, deadline = None, None
+
+
+class Lines:
+    """Lines from a pipe, each waited for with a timeout: None on timeout, "" on EOF."""
+
+    def __init__(self, pipe):
+        self.pipe, self.buffer, self.eof = pipe, b"", False
+
+    def next(self, timeout: float | None) -> str | None:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while b"\n" not in self.buffer and not self.eof:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            if not select.select([self.pipe], [], [], left)[0]:
+                return None
+            chunk = os.read(self.pipe.fileno(), 4096)
+            self.buffer += chunk
+            self.eof = not chunk
+        if b"\n" not in self.buffer:
+            return ""
+        line, self.buffer = self.buffer.split(b"\n", 1)
+        return line.decode(errors="replace")
+
+
+def fire(pytest_pid: int, test: str, limit: float, fired_file: str) -> None:
+    pids = descendants(pytest_pid) - {os.getpid()}
+    out = [f"\n=== hang guard: {test} still running after {limit:g} s; its processes:",
+           ps(pids | {pytest_pid}),
+           f"--- pytest's threads (pid {pytest_pid}) and where the kernel has them waiting:",
+           threads(pytest_pid)]  # fmt: skip
+    if shutil.which("gdb"):
+        for pid in [pytest_pid, *busiest(pids)[:BACKTRACES]]:
+            who = "pytest" if pid == pytest_pid else f"pid {pid}"
+            out += [f"--- native backtrace of {who}:", backtrace(pid)]
+    out += [f"=== hang guard: SIGKILL to {sorted(pids)}; the test fails\n"]
+    emit("\n".join(out))
+    with open(fired_file, "w") as f:
+        f.write(test)
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+
+
+def abort(pytest_pid: int, test: str, grace: float) -> None:
+    emit(f"\n=== hang guard: {test} still not done {grace:g} s after its processes were "
+         "killed: pytest's main thread is stuck; SIGABRT to pytest, whose faulthandler prints "
+         "every thread's Python stack\n")  # fmt: skip
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pytest_pid, signal.SIGABRT)
+        time.sleep(15)
+        os.kill(pytest_pid, signal.SIGKILL)  # faulthandler off, or stuck itself
+
+
+def emit(text: str) -> None:
+    for stream in (sys.stdout, sys.stderr):  # stdout: what CI shows; stderr: the run's log
+        with contextlib.suppress(OSError):
+            stream.write(text)
+            stream.flush()
+
+
+def descendants(root: int) -> set[int]:
+    """Every living process below `root` (by parent pid, from /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as f:
+                stat = f.read()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        children.setdefault(ppid, []).append(int(entry))
+    found, todo = set(), [root]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            if child not in found:
+                found.add(child)
+                todo.append(child)
+    return found
+
+
+def ps(pids: set[int]) -> str:
+    return run(
+        ["ps", "-o", "pid,ppid,stat,pcpu,etime,args", "-p", ",".join(map(str, sorted(pids)))]
+    )
+
+
+def threads(pid: int) -> str:
+    return run(["ps", "-L", "-o", "tid,stat,pcpu,wchan:32,comm", "-p", str(pid)])
+
+
+def busiest(pids: set[int]) -> list[int]:
+    ticks = {}
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            ticks[pid] = int(fields[11]) + int(fields[12])  # utime + stime
+        except OSError:
+            continue
+    return sorted(ticks, key=ticks.get, reverse=True)
+
+
+def backtrace(pid: int) -> str:
+    out = run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 16"], GDB_TIMEOUT)
+    lines = [ln[:240] for ln in out.splitlines() if ln.startswith(("#", "Thread"))]
+    return "\n".join(lines[:400]) or out[-2000:]
+
+
+def run(command: list[str], timeout: float = 30) -> str:
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return f"({command[0]}: {e})"
+    return done.stdout or done.stderr
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3]), sys.argv[4])
