@@ -95,8 +95,20 @@ def abort(pytest_pid: int, test: str, grace: float) -> None:
          "every thread's Python stack\n")  # fmt: skip
     with contextlib.suppress(ProcessLookupError):
         os.kill(pytest_pid, signal.SIGABRT)
-        time.sleep(15)
-        os.kill(pytest_pid, signal.SIGKILL)  # faulthandler off, or stuck itself
+        deadline = time.monotonic() + 15
+        while alive(pytest_pid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        if alive(pytest_pid):
+            os.kill(pytest_pid, signal.SIGKILL)  # faulthandler off, or stuck itself
+
+
+def alive(pid: int) -> bool:
+    """Running (not gone, nor a zombie its parent has yet to reap)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 def emit(text: str) -> None:
