@@ -103,10 +103,12 @@ class PPOTrainer:
     def policy(self) -> MLPPolicy:
         return mlp_from_sb3(self.model, self.venv, self.limits)
 
-    def evaluate(self, episodes: int | None = None, *, seed: int = 10_000) -> float:
-        """Mean return of the exported policy over fixed seeds (no training steps counted)."""
+    def evaluate(self, episodes: int | None = None, *, seed: int = 10_000, policy=None) -> float:
+        """Mean return of the exported policy (`policy`, exported already, or exported now)
+        over fixed seeds (no training steps counted)."""
         n = self.config.eval_episodes if episodes is None else episodes
-        return mean_return(self.env, self.policy(), episodes=n, seed=seed)
+        policy = self.policy() if policy is None else policy
+        return mean_return(self.env, policy, episodes=n, seed=seed)
 
     def train(
         self, *, checkpoint: Path | None = None, log=print, time_limit: float | None = None
@@ -118,11 +120,12 @@ class PPOTrainer:
             began = time.perf_counter()
             self.model.learn(min(chunk, cfg.max_steps - self.steps), reset_num_timesteps=False)
             self.seconds += time.perf_counter() - began
-            last = self.evaluate()
+            policy = self.policy()  # exported once: evaluated, then offered
+            last = self.evaluate(policy=policy)
             self.history.append(
                 {"steps": self.steps, "return": last, "seconds": round(self.seconds, 2)}
             )
-            self.best.offer(last, self.steps, self.policy())
+            self.best.offer(last, self.steps, policy)
             log(f"ppo {cfg.env}: steps {self.steps} return {last:.1f} ({self.seconds:.0f} s)")
             if checkpoint is not None:
                 self.save_checkpoint(checkpoint)
