@@ -4,10 +4,13 @@ import itertools
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import TwistStamped
 
 from dart_bringup.launch import NodeProcess
 from dart_bringup.probe import SimProbe
+from dart_interface import names, qos
+from dart_interface.status import TeleopStatus
 
 pytestmark = pytest.mark.graph
 
@@ -34,10 +37,19 @@ def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
         ),
         NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=tmp_path),
     ]
+    teleop = {}  # its latest status
+    probe.subscribe(DiagnosticStatus, names.TELEOP_STATUS,
+                    lambda msg: teleop.update(status=TeleopStatus.from_msg(msg)),
+                    qos.LATCHED_QOS)  # fmt: skip
     try:
+        # The teleop's label writer matched with the injector and the probe, seen from its own
+        # side (its status's listeners): the probe's side alone once let 7 labels miss it
+        # under two busy loops.
         assert probe.spin_until(
             lambda: (
-                probe.node.count_subscribers("dart/supervisor/cmd_vel") >= 2
+                "status" in teleop
+                and teleop["status"].listeners >= 2
+                and probe.node.count_subscribers("dart/supervisor/cmd_vel") >= 2
                 and probe.node.count_subscribers("hsr/cmd_vel") >= 2
                 and probe.node.count_subscribers("hsr/objects") >= 1
                 and probe.hears("hsr/head_camera/image_raw", "dart/supervisor/cmd_vel")
