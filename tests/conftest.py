@@ -63,8 +63,11 @@ def pytest_configure(config):
 
 def pytest_unconfigure(config):
     if _watchdog is not None:
-        _watchdog.stdin.close()
-        _watchdog.wait(timeout=30)
+        _watchdog.stdin.close()  # EOF: it exits, unless in a report (gdb), then killed
+        try:
+            _watchdog.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            _watchdog.kill()
 
 
 def pytest_sessionfinish(session, exitstatus):
