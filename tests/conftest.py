@@ -17,6 +17,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -27,7 +28,9 @@ from dart_bringup.shm import clean_zombie_segments
 TEST_LIMIT = float(os.environ.get("DART_TEST_LIMIT", "420"))
 TEST_GRACE = float(os.environ.get("DART_TEST_GRACE", "120"))
 _watchdog: subprocess.Popen | None = None
-_fired = Path(tempfile.gettempdir()) / f"dart-hang-guard-{os.getpid()}"  # the watchdog's mark
+# The watchdog's mark that the running test hung: a name of this run's own (a pid alone is
+# reused, and an aborted run leaves its mark behind).
+_fired = Path(tempfile.gettempdir()) / f"dart-hang-guard-{os.getpid()}-{time.time_ns()}"
 
 
 @pytest.fixture
@@ -68,6 +71,7 @@ def pytest_unconfigure(config):
             _watchdog.wait(timeout=30)
         except subprocess.TimeoutExpired:
             _watchdog.kill()
+    _fired.unlink(missing_ok=True)
 
 
 def pytest_sessionfinish(session, exitstatus):

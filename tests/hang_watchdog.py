@@ -40,6 +40,8 @@ def main(pytest_pid: int, limit: float, grace: float, fired_file: str) -> None:
             line = lines.next(grace)  # its teardown's `end` comes before any next `start`
             if line is None:
                 abort(pytest_pid, test, grace)
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(fired_file)  # nobody is left to read it
                 return
         if line == "":  # EOF: pytest is gone
             return

@@ -8,9 +8,15 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 HERE = Path(__file__).parent
+
+
+def marks() -> set[Path]:
+    """The watchdog's marks of hung tests in the temporary directory."""
+    return set(Path(tempfile.gettempdir()).glob("dart-hang-guard-*"))
 
 
 def inner_pytest(tmp_path, body: str, limit="2", grace="3"):
@@ -18,12 +24,17 @@ def inner_pytest(tmp_path, body: str, limit="2", grace="3"):
         shutil.copy(HERE / name, tmp_path / name)
     (tmp_path / "test_inner.py").write_text(body)
     env_args = {"DART_TEST_LIMIT": limit, "DART_TEST_GRACE": grace}
-    return subprocess.run(
+    before = marks()
+    run = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir",
          str(tmp_path), "-c", os.devnull, str(tmp_path / "test_inner.py")],
         capture_output=True, text=True, timeout=120, cwd=tmp_path,
         env={**os.environ, **env_args},
     )  # fmt: skip
+    # No mark is left behind, even by an aborted run: a later run must never read one (with
+    # marks named by pid alone, a reused pid once failed a test that had not hung).
+    assert marks() <= before, marks() - before
+    return run
 
 
 def test_a_test_waiting_on_a_stuck_child_fails_and_the_child_is_killed(tmp_path):
