@@ -35,12 +35,18 @@ def robot_nodes(namespace: str, data, logs, domain: int, seed: int) -> list[Node
                     domain=domain, log_dir=logs, remaps=moved),
         # Lockstep: two real-time graphs on 2 loaded cores left a teleop frames behind (15
         # images without a label in one CI run); lockstep answers every one, whatever the load.
+        # The writers wait for their readers, matched on their own side, as the product's
+        # graphs set it (graphs._matched): the camera for the recorder and the probe (without
+        # it the recorder missed 22 of episode 0's 26 images in 1 of 7 runs), the state for
+        # the recorder and the teleop, the executed commands for the sim, the recorder and
+        # the probe.
         NodeProcess("hsr_sim", "sim", {"autostart": False, "horizon": 25, "seed": seed,
                                        "lockstep": True, "image_width": 64,
-                                       "image_height": 48},
+                                       "image_height": 48, "wait_for_subscribers": 2,
+                                       "wait_for_state_subscribers": 2},
                     domain=domain, log_dir=logs, remaps=moved),
-        NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=logs,
-                    remaps=moved),
+        NodeProcess("dart_teleop", "injector", {"mode": "none", "wait_for_subscribers": 3},
+                    domain=domain, log_dir=logs, remaps=moved),
         NodeProcess("dart_teleop", "teleop", {"source": "algorithmic"}, domain=domain,
                     log_dir=logs, remaps=moved),
     ]  # fmt: skip
@@ -77,13 +83,14 @@ def test_two_namespaced_robots_collect_in_parallel_and_train_together(
             assert probe.node.get_namespace() == namespace
             probe.wait_recorder(topics=tuple(f"{namespace}/{t}" for t in CONTRACT), timeout=60)
             assert probe.spin_until(lambda p=probe: p.hears("hsr/episode"), 30)
-            # The teleop's label writer matched with the recorder and the injector, seen from
-            # its own side (what the graphs' driver waits for: label_listeners): the
-            # recorder's side alone once let a first label miss the bag (1 image without a
-            # label in a fresh-clone CI run).
+            # The teleop's label writer matched with the recorder, the injector and this
+            # probe (a SimProbe hears labels too), seen from its own side (what the graphs'
+            # driver waits for: label_listeners): the recorder's side alone once let a first
+            # label miss the bag (1 image without a label in a fresh-clone CI run), and 2
+            # listeners (the injector and this probe) let the first 2 miss it in 1 of 13 runs.
             assert probe.spin_until(
                 lambda ns=namespace: (
-                    "status" in teleops[ns] and teleops[ns]["status"].listeners >= 2
+                    "status" in teleops[ns] and teleops[ns]["status"].listeners >= 3
                 ),
                 60,
             ), teleops[namespace]

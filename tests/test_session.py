@@ -19,6 +19,7 @@ import time
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
+from ports import free_port
 from std_msgs.msg import String
 
 from dart_bringup import session
@@ -32,19 +33,25 @@ from dart_teleop.session import Session
 pytestmark = pytest.mark.graph
 
 
-def session_command(tmp_path, *argv):
+def session_command(tmp_path, *argv, console=False):
+    ui = ["--port", str(free_port())] if console else ["--no-console"]
     return [sys.executable, "-m", "dart_bringup.session", "--data-dir", str(tmp_path / "data"),
-            "--session", "s", "--no-console", "--source", "simulated", *argv]  # fmt: skip
+            "--session", "s", *ui, "--source", "simulated", *argv]  # fmt: skip
 
 
-def test_a_real_time_simulated_human_session_records_whole_episodes(tmp_path):
+# With the operator console (the default), the teleop's labels have 3 readers: the session
+# waits for all 3 before episode 0 (with 2, the console matched first could leave the recorder
+# without the first labels).
+@pytest.mark.parametrize("console", [False, True], ids=["no_console", "console"])
+def test_a_real_time_simulated_human_session_records_whole_episodes(tmp_path, console):
     run = subprocess.run(
         session_command(tmp_path, "--episodes", "2", "--horizon", "40", "--image", "48x48",
-                        "-p", "next_delay:=0.2"),
+                        "-p", "next_delay:=0.2", console=console),
         capture_output=True, text=True, timeout=240, cwd=tmp_path,
     )  # fmt: skip
     assert run.returncode == 0, run.stdout + run.stderr
     assert "in real time at 10 Hz" in run.stdout
+    assert ("operator console: http://" in run.stdout) == console, run.stdout
     assert "summary: 2 episodes kept" in run.stdout, run.stdout
     records = read_manifest(tmp_path / "data" / "s").episodes
     assert [r.status for r in records] == ["complete", "complete"]

@@ -45,7 +45,7 @@ from std_msgs.msg import Float64MultiArray
 
 from dart_bringup.config import METHODS, ConfigError
 from dart_bringup.driver import run_graph
-from dart_bringup.graphs import STOP_FIRST, SessionSpec, session_graph
+from dart_bringup.graphs import STOP_FIRST, SessionSpec, label_listeners, session_graph
 from dart_bringup.launch import ChildDied, NodeSpec, free_domain
 from dart_interface import names, qos
 from dart_interface.manifest import ManifestError, read_manifest
@@ -439,13 +439,17 @@ def main(argv=None) -> int:
             with run_graph(specs, domain=domain, log_dir=log_dir, stop_first=STOP_FIRST) as driver:
                 graph, monitor = driver.graph, Monitor(driver)
                 driver.wait_ready()
-                # The teleop hears the frames, and its labels reach the injector and the
-                # recorder (as the teleop's own publisher counts them), else the first frames
-                # of episode 0 go unlabelled or unexecuted.
+                # The teleop hears the frames, and its labels reach every label reader of the
+                # graph, the injector, the recorder and the operator console when there is one
+                # (as the teleop's own publisher counts them), else the first frames of
+                # episode 0 go unlabelled or unexecuted. Two would do with a console matched
+                # before the recorder.
                 frames = names.OBJECTS if args.source == "algorithmic" else names.CAMERA_INFO
+                readers = label_listeners(specs)
                 driver.wait(lambda: driver.node.count_subscribers(frames) >= 2
-                            and monitor.teleop is not None and monitor.teleop.listeners >= 2,
-                            60, "the teleop to reach the injector and the recorder")  # fmt: skip
+                            and monitor.teleop is not None
+                            and monitor.teleop.listeners >= readers,
+                            60, f"the teleop to reach its {readers} label readers")  # fmt: skip
                 driver.spin_for(0.5)  # discovery seen here; matching follows within moments
                 for line in key_help(args.source).splitlines():
                     print(line + "\r", flush=True)
