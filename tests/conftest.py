@@ -1,16 +1,17 @@
 """Shared fixtures: a ROS domain of the test's own, and an rclpy context on it; and a guard
 that turns a hung test into a failure with a diagnosis instead of a stalled suite.
 
-The guard (autouse) tells a watchdog process (hang_watchdog.py) when each test begins and
-ends. A test still running `DART_TEST_LIMIT` seconds (420) after it began gets a report on
-the run's real stdout and stderr (the test's name, every process below pytest with its CPU
-share, pytest's own threads with their kernel wait channels, and gdb's native backtraces of
-pytest and of the busiest few below it); then every process below pytest is SIGKILLed, so
-that whatever the test waits on returns, and the test fails. If it is still not done
-`DART_TEST_GRACE` seconds (120) later, pytest's main thread is stuck (in C code, holding the
-GIL, where no thread of pytest's own could act): SIGABRT, faulthandler prints every thread's
-Python stack, and the run ends. A process of its own, because rclpy holds the GIL in every
-call but a wait set's wait: a Fast DDS call that never returns freezes every Python thread.
+The guard (pytest's runtest hooks) tells a watchdog process (hang_watchdog.py) when each
+test begins and ends. A test still running `DART_TEST_LIMIT` seconds (420) after it began
+gets a report on the run's real stdout and stderr (the test's name, every process below
+pytest with its CPU share, pytest's own threads with their kernel wait channels, and gdb's
+native backtraces of pytest and of the busiest few below it); then every process below
+pytest is SIGKILLed, so that whatever the test waits on returns, and the test fails. If it
+is still not done `DART_TEST_GRACE` seconds (120) later, pytest's main thread is stuck (in C
+code, holding the GIL, where no thread of pytest's own could act): SIGABRT, faulthandler
+prints every thread's Python stack, and the run ends. A process of its own, because rclpy
+holds the GIL in every call but a wait set's wait: a Fast DDS call that never returns
+freezes every Python thread.
 """
 
 import os

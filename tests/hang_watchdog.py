@@ -104,13 +104,20 @@ def abort(pytest_pid: int, test: str, grace: float) -> None:
             os.kill(pytest_pid, signal.SIGKILL)  # faulthandler off, or stuck itself
 
 
-def alive(pid: int) -> bool:
-    """Running (not gone, nor a zombie its parent has yet to reap)."""
+def stat(pid: int) -> list[str] | None:
+    """The fields of /proc/PID/stat after the command's name (state, ppid, ...); None when
+    the process is gone."""
     try:
         with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+            return f.read().rsplit(")", 1)[1].split()
     except OSError:
-        return False
+        return None
+
+
+def alive(pid: int) -> bool:
+    """Running (not gone, nor a zombie its parent has yet to reap)."""
+    fields = stat(pid)
+    return fields is not None and fields[0] != "Z"
 
 
 def emit(text: str) -> None:
@@ -124,15 +131,9 @@ def descendants(root: int) -> set[int]:
     """Every living process below `root` (by parent pid, from /proc)."""
     children: dict[int, list[int]] = {}
     for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                stat = f.read()
-        except OSError:
-            continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        children.setdefault(ppid, []).append(int(entry))
+        fields = stat(int(entry)) if entry.isdigit() else None
+        if fields is not None:
+            children.setdefault(int(fields[1]), []).append(int(entry))
     found, todo = set(), [root]
     while todo:
         for child in children.get(todo.pop(), []):
@@ -155,12 +156,8 @@ def threads(pid: int) -> str:
 def busiest(pids: set[int]) -> list[int]:
     ticks = {}
     for pid in pids:
-        try:
-            with open(f"/proc/{pid}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
+        if (fields := stat(pid)) is not None:
             ticks[pid] = int(fields[11]) + int(fields[12])  # utime + stime
-        except OSError:
-            continue
     return sorted(ticks, key=ticks.get, reverse=True)
 
 

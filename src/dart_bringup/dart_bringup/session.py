@@ -442,8 +442,8 @@ def main(argv=None) -> int:
                 # The teleop hears the frames, and its labels reach every label reader of the
                 # graph, the injector, the recorder and the operator console when there is one
                 # (as the teleop's own publisher counts them), else the first frames of
-                # episode 0 go unlabelled or unexecuted. Two would do with a console matched
-                # before the recorder.
+                # episode 0 go unlabelled or unexecuted. A wait for 2 was met by the console
+                # and the injector before the recorder had matched.
                 frames = names.OBJECTS if args.source == "algorithmic" else names.CAMERA_INFO
                 readers = label_listeners(specs)
                 driver.wait(lambda: driver.node.count_subscribers(frames) >= 2
