@@ -11,9 +11,11 @@ is still not done `DART_TEST_GRACE` seconds (120) later, pytest's main thread is
 code, holding the GIL, where no thread of pytest's own could act): SIGABRT, faulthandler
 prints every thread's Python stack, and the run ends. A process of its own, because rclpy
 holds the GIL in every call but a wait set's wait: a Fast DDS call that never returns
-freezes every Python thread.
+freezes every Python thread. A watchdog killed from outside is restarted at the next test,
+with a line on the terminal saying so.
 """
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -29,6 +31,8 @@ from dart_bringup.shm import clean_zombie_segments
 TEST_LIMIT = float(os.environ.get("DART_TEST_LIMIT", "420"))
 TEST_GRACE = float(os.environ.get("DART_TEST_GRACE", "120"))
 _watchdog: subprocess.Popen | None = None
+_config: pytest.Config | None = None
+_real_fds: tuple[int, ...] = ()  # the run's stdout and stderr, duplicated at configure
 # The watchdog's mark that the running test hung: a name of this run's own (a pid alone is
 # reused, and an aborted run leaves its mark behind).
 _fired = Path(tempfile.gettempdir()) / f"dart-hang-guard-{os.getpid()}-{time.time_ns()}"
@@ -53,16 +57,19 @@ def ros_context(domain):
 
 def pytest_configure(config):
     """Start the watchdog with the run's real stdout and stderr (global capture is suspended
-    here); it ends when pytest does (EOF on its stdin)."""
-    global _watchdog
-    out, err = os.dup(1), os.dup(2)
-    _watchdog = subprocess.Popen(
+    here: keep them for a restart); it ends when pytest does (EOF on its stdin)."""
+    global _watchdog, _config, _real_fds
+    _config = config
+    _real_fds = os.dup(1), os.dup(2)
+    _watchdog = _start_watchdog()
+
+
+def _start_watchdog() -> subprocess.Popen:
+    return subprocess.Popen(
         [sys.executable, str(Path(__file__).with_name("hang_watchdog.py")), str(os.getpid()),
          str(TEST_LIMIT), str(TEST_GRACE), str(_fired)],
-        stdin=subprocess.PIPE, stdout=out, stderr=err, start_new_session=True,
+        stdin=subprocess.PIPE, stdout=_real_fds[0], stderr=_real_fds[1], start_new_session=True,
     )  # fmt: skip
-    os.close(out)
-    os.close(err)
 
 
 def pytest_unconfigure(config):
@@ -72,6 +79,8 @@ def pytest_unconfigure(config):
             _watchdog.wait(timeout=30)
         except subprocess.TimeoutExpired:
             _watchdog.kill()
+    for fd in _real_fds:
+        os.close(fd)
     _fired.unlink(missing_ok=True)
 
 
@@ -102,5 +111,18 @@ def pytest_runtest_makereport(item, call):
 
 
 def _tell(line: str) -> None:
-    _watchdog.stdin.write(line.encode() + b"\n")
-    _watchdog.stdin.flush()
+    """Tell the watchdog; one that has died (killed from outside) is said so and restarted,
+    so that later tests are still guarded rather than each failing on a broken pipe."""
+    global _watchdog
+    try:
+        _watchdog.stdin.write(line.encode() + b"\n")
+        _watchdog.stdin.flush()
+    except BrokenPipeError:
+        with contextlib.suppress(BrokenPipeError):  # flushing fails again; closed all the same
+            _watchdog.stdin.close()
+        code = _watchdog.wait()
+        terminal = _config.pluginmanager.get_plugin("terminalreporter")
+        terminal.write_line(f"hang guard: the watchdog had exited ({code}); restarted")
+        _watchdog = _start_watchdog()
+        _watchdog.stdin.write(line.encode() + b"\n")
+        _watchdog.stdin.flush()

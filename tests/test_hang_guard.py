@@ -102,3 +102,30 @@ def test_never_returns():
     assert "pytest's main thread is stuck" in out
     assert "Fatal Python error: Aborted" in out
     assert "in hold_the_gil" in out and "test_never_returns" in out
+
+
+def test_a_watchdog_killed_from_outside_is_restarted_and_still_guards(tmp_path):
+    run = inner_pytest(
+        tmp_path,
+        """
+import os
+import signal
+import subprocess
+
+def test_kills_the_watchdog():
+    found = subprocess.run(["pgrep", "-P", str(os.getpid()), "-f", "hang_watchdog.py"],
+                           capture_output=True, text=True, check=True)
+    os.kill(int(found.stdout.split()[0]), signal.SIGKILL)
+
+def test_after_it():
+    pass
+
+def test_waits_forever():
+    subprocess.run(["sleep", "984"])
+""",
+    )
+    out = run.stdout + run.stderr
+    assert run.returncode == 1, out
+    assert "hang guard: the watchdog had exited (-9); restarted" in out
+    assert "hang guard: test_inner.py::test_waits_forever still running after 2 s" in out
+    assert "3 passed, 1 error" in out  # the killer and the next pass; the hung one errs
