@@ -15,7 +15,12 @@ from dart_locomotion.config import METHOD_NAMES, ProtocolConfig, random_method, 
 from dart_locomotion.envs import make_env
 from dart_locomotion.executors import make_executor
 from dart_locomotion.protocol import run_method, surrogate_loss, wishart_sigma
-from dart_locomotion.supervisor import SUPERVISOR_DIR, load_supervisor, save_supervisor
+from dart_locomotion.supervisor import (
+    SUPERVISOR_DIR,
+    MLPPolicy,
+    load_supervisor,
+    save_supervisor,
+)
 from dart_teleop.noise import NoiseConfig, make_noise_model
 from dart_trainer.dart_math import expected_deviation, relative_alpha, scale_sigma
 
@@ -140,13 +145,15 @@ def test_train_supervisor_keep_best_writes_the_best_evaluated_policy(tmp_path, c
     assert "--keep best: this run has no evaluation on record" in capsys.readouterr().err
 
 
-def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path):
+@pytest.mark.parametrize("squash", [False, True])
+def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path, squash):
     """The exported MLPPolicy is stable-baselines3's deterministic action on the same
-    observations (VecNormalize's statistics, the tanh actor, the clip); a checkpoint resumes."""
+    observations (VecNormalize's statistics, the tanh actor, the clip or, with squash, the
+    tanh of the mean); a checkpoint resumes, squashed or not."""
     from dart_locomotion.ppo import PPOConfig, PPOTrainer
 
     config = PPOConfig(env="hopper", max_steps=256, horizon=100, eval_every=1, eval_episodes=1,
-                       n_steps=128)  # fmt: skip
+                       n_steps=128, squash=squash)  # fmt: skip
     trainer = PPOTrainer(config)
     trainer.train(log=lambda _: None, checkpoint=tmp_path / "ppo.zip")
     assert trainer.steps == 256 and trainer.updates == 2 and len(trainer.history) == 2
@@ -157,6 +164,12 @@ def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path):
     expected, _ = trainer.model.predict(trainer.venv.normalize_obs(obs), deterministic=True)
     np.testing.assert_allclose(policy(obs), expected, atol=1e-5)
     assert np.all(np.abs(policy(obs)) <= 1.0)
+    assert policy.squash is squash
+    if squash:  # the mean itself is squashed: strictly inside, and no clip has a say
+        stats = {"obs_mean": policy.obs_mean, "obs_std": policy.obs_std, "obs_clip": 10.0}
+        wide = MLPPolicy(layers=policy.layers, limits=np.full(3, 9.0), squash=True, **stats)
+        np.testing.assert_allclose(wide(obs), 9.0 * policy(obs))
+        assert np.all(np.abs(policy(obs)) < 1.0)
     returns = [h["return"] for h in trainer.history]
     assert trainer.best.value == max(returns)  # every evaluation offered to the kept best
     resumed = PPOTrainer.from_checkpoint(tmp_path / "ppo.zip", max_steps=384)
@@ -169,7 +182,8 @@ def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path):
     save_supervisor(policy, saved, {"env": "hopper"})
     loaded, meta = load_supervisor(saved)
     np.testing.assert_allclose(loaded(obs), policy(obs))
-    assert meta == {"env": "hopper"}
+    assert meta == {"env": "hopper"} and loaded.squash is squash
+    assert resumed.config.squash is squash and resumed.policy().squash is squash
 
 
 def test_train_supervisor_ppo_refuses_ars_settings_and_other_checkpoints(tmp_path, capsys):
@@ -179,6 +193,8 @@ def test_train_supervisor_ppo_refuses_ars_settings_and_other_checkpoints(tmp_pat
     assert "--n-top: ARS settings; --algo ppo takes none" in capsys.readouterr().err
     assert main(["--algo", "ppo", "--env", "hopper", "--checkpoint", str(tmp_path / "c.npz")]) == 2
     assert "must end in .zip" in capsys.readouterr().err
+    assert main(["--env", "hopper", "--squash"]) == 2
+    assert "--squash is a PPO setting" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d", "humanoid"])

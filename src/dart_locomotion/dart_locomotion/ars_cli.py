@@ -8,7 +8,8 @@
 --algo ars (default): a linear policy by ARS V2-t (dart_locomotion.ars); --algo ppo: a 2 x 64
 tanh MLP by stable-baselines3's PPO at its defaults (dart_locomotion.ppo), the paper's kind of
 supervisor; its --checkpoint must end in .zip and --eval-every counts PPO rollouts of 2,048
-steps.
+steps. --squash (PPO only) puts the Gaussian's mean through tanh into the action limits
+(dart_locomotion.sb3_policies): a smooth supervisor rather than a clipped, bang-bang one.
 
 A second call with the same --checkpoint resumes the run where it stopped (a larger
 --max-steps extends it); --time-limit cuts one call into a piece of that many seconds.
@@ -41,6 +42,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--time-limit", type=float, help="seconds for this call, then stop")
     parser.add_argument("--eval-every", type=int, default=10)
     parser.add_argument("--final-episodes", type=int, default=10)
+    parser.add_argument("--squash", action="store_true", help="PPO: mean = limits * tanh(.)")
     parser.add_argument("--out", type=Path, help="write the supervisor .npz (+ .json) here")
     parser.add_argument(
         "--keep",
@@ -67,6 +69,8 @@ ALGORITHMS = {
     "ars": "ARS V2-t, linear policy (dart_locomotion.ars)",
     "ppo": "PPO (stable-baselines3, default settings, VecNormalize), 2 x 64 tanh MLP, its "
     "deterministic mean (dart_locomotion.ppo)",
+    "ppo_squash": "PPO (stable-baselines3, default settings, VecNormalize), 2 x 64 tanh MLP, "
+    "its mean squashed by tanh into the limits, run deterministically (dart_locomotion.ppo)",
 }
 
 
@@ -79,11 +83,15 @@ def _ppo_trainer(args):
             print(f"train_supervisor: {args.checkpoint} is a run on {trainer.config.env}; "
                   f"given --env {args.env}", file=sys.stderr)  # fmt: skip
             return None
+        if args.squash and not trainer.config.squash:
+            print(f"train_supervisor: {args.checkpoint} is a run without --squash; a resumed "
+                  "run keeps its settings", file=sys.stderr)  # fmt: skip
+            return None
         print(f"resumed {args.checkpoint} at {trainer.steps} steps", flush=True)
         return trainer
     try:
         config = PPOConfig(env=args.env, seed=args.seed, max_steps=args.max_steps,
-                           eval_every=args.eval_every)  # fmt: skip
+                           eval_every=args.eval_every, squash=args.squash)  # fmt: skip
     except ValueError as error:
         print(f"train_supervisor: {error}", file=sys.stderr)
         return None
@@ -109,6 +117,10 @@ def main(argv=None) -> int:
         trainer = _ppo_trainer(args)
         if trainer is None:
             return 2
+    elif args.squash:
+        print("train_supervisor: --squash is a PPO setting; --algo ars takes none",
+              file=sys.stderr)  # fmt: skip
+        return 2
     elif args.checkpoint is not None and args.checkpoint.exists():
         trainer = ARSTrainer.from_checkpoint(args.checkpoint, max_steps=args.max_steps)
         differ = {n: v for n, v in given.items() if getattr(trainer.config, n) != v}
@@ -148,7 +160,9 @@ def main(argv=None) -> int:
         metadata = {
             "env": args.env,
             "gym_id": ENVS[args.env].gym_id,
-            "algorithm": ALGORITHMS[args.algo],
+            "algorithm": ALGORITHMS[
+                "ppo_squash" if getattr(trainer.config, "squash", False) else args.algo
+            ],
             "config": trainer.config.__dict__,
             "return": final,
             "return_episodes": args.final_episodes,

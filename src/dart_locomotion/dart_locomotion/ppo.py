@@ -6,7 +6,9 @@ trains exactly that network (separate 2 x 64 tanh actor and critic, a linear mea
 observations and rewards are normalised by VecNormalize (its defaults: clip 10, epsilon
 1e-8). `PPOTrainer.policy()` copies the actor and the observation statistics of the moment
 into a numpy MLPPolicy, which is what the protocol runs, so the supervisor file needs neither
-torch nor stable-baselines3 to be used.
+torch nor stable-baselines3 to be used. `squash=True` trains the same network with its mean
+put through tanh into the limits (`sb3_policies.SquashedMeanPolicy`): a smooth supervisor
+instead of a bang-bang one.
 
 Checkpoints: `<path>` (the model, a .zip), `<path>.vecnorm.pkl` (the statistics) and
 `<path>.json` (steps, seconds, evaluations). A resumed run goes on from them; unlike ARS it
@@ -38,6 +40,7 @@ class PPOConfig:
     eval_every: int = 10  # evaluate after this many PPO rollouts (of n_steps each)
     eval_episodes: int = 5
     n_steps: int = 2048  # PPO's rollout length (its default)
+    squash: bool = False  # the Gaussian's mean as limits * tanh(.) (SquashedMeanPolicy)
 
     def __post_init__(self):
         env_spec(self.env)
@@ -49,6 +52,8 @@ class PPOConfig:
 def mlp_from_sb3(model, venv, limits) -> MLPPolicy:
     """The deterministic actor of an sb3 PPO `model` with VecNormalize `venv`'s statistics."""
     import torch
+
+    from dart_locomotion.sb3_policies import SquashedMeanPolicy
 
     policy = model.policy
     net = list(policy.mlp_extractor.policy_net)
@@ -67,6 +72,7 @@ def mlp_from_sb3(model, venv, limits) -> MLPPolicy:
         obs_std=np.sqrt(rms.var + venv.epsilon),
         obs_clip=venv.clip_obs,
         limits=limits,
+        squash=isinstance(policy, SquashedMeanPolicy),
     )
 
 
@@ -83,7 +89,12 @@ class PPOTrainer:
         if _model is None:
             venv = DummyVecEnv([lambda: make_env(config.env, horizon=config.horizon)])
             self.venv = VecNormalize(venv, gamma=0.99)
-            self.model = PPO("MlpPolicy", self.venv, n_steps=config.n_steps, seed=config.seed,
+            policy_class = "MlpPolicy"
+            if config.squash:
+                from dart_locomotion.sb3_policies import SquashedMeanPolicy
+
+                policy_class = SquashedMeanPolicy
+            self.model = PPO(policy_class, self.venv, n_steps=config.n_steps, seed=config.seed,
                              device="cpu", verbose=0)  # fmt: skip
         else:
             self.model, self.venv = _model, _venv

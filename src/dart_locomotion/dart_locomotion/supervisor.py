@@ -53,14 +53,16 @@ class MLPPolicy:
     """u = clip(W_L h_L + b_L, -limits, limits), h_{i+1} = tanh(W_i h_i + b_i), from
     h_0 = clip((x - mean) / std, -obs_clip, obs_clip), for (d,) or (N, d): the deterministic
     mean of a Gaussian MLP policy (PPO's, as the paper's TRPO supervisors were run), and the
-    protocol's fitted learner (learner.fit_policy; no obs_clip)."""
+    protocol's fitted learner (learner.fit_policy; no obs_clip). With `squash`, u = limits *
+    tanh(W_L h_L + b_L) instead (PPO's SquashedMeanPolicy)."""
 
-    def __init__(self, *, layers, obs_mean, obs_std, limits, obs_clip=math.inf):
+    def __init__(self, *, layers, obs_mean, obs_std, limits, obs_clip=math.inf, squash=False):
         self.layers = [(np.asarray(w, dtype=float), np.asarray(b, dtype=float))
                        for w, b in layers]  # fmt: skip
         self.obs_mean = np.asarray(obs_mean, dtype=float)
         self.obs_std = np.asarray(obs_std, dtype=float)
         self.obs_clip = float(obs_clip)
+        self.squash = bool(squash)
         self.limits = np.asarray(limits, dtype=float)
         if not self.layers:
             raise ValueError("an MLP policy needs at least one layer")
@@ -82,12 +84,15 @@ class MLPPolicy:
         for w, b in self.layers[:-1]:
             h = np.tanh(h @ w.T + b)
         w, b = self.layers[-1]
+        if self.squash:
+            return self.limits * np.tanh(h @ w.T + b)
         return np.clip(h @ w.T + b, -self.limits, self.limits)
 
     def arrays(self) -> dict:
         """What save_supervisor writes."""
         out = {"obs_mean": self.obs_mean, "obs_std": self.obs_std,
-               "obs_clip": np.float64(self.obs_clip), "limits": self.limits}  # fmt: skip
+               "obs_clip": np.float64(self.obs_clip), "limits": self.limits,
+               "squash": np.bool_(self.squash)}  # fmt: skip
         for i, (w, b) in enumerate(self.layers):
             out[f"w{i}"], out[f"b{i}"] = w, b
         return out
@@ -129,6 +134,7 @@ def _from_arrays(data) -> LinearPolicy | MLPPolicy:
             obs_std=data["obs_std"],
             obs_clip=float(data["obs_clip"]),
             limits=data["limits"],
+            squash=bool(data["squash"]) if "squash" in data.files else False,
         )
     return LinearPolicy(
         weights=data["weights"],
