@@ -8,12 +8,14 @@ every Python thread of the process, a watcher thread included).
 Reads lines from stdin: `start<TAB>nodeid` when a test begins, `end` when it is done; EOF
 when pytest exits (the watchdog then exits too). A test still running LIMIT seconds after it
 began gets a report on stdout (the run's real one): its name, every process below pytest
-with its CPU, the threads of pytest itself with their kernel wait channel, and gdb's native
-backtraces of pytest and of the busiest few below it. Then FIRED_FILE is written (the test's
-teardown fails it), and every process below pytest is SIGKILLed, so that whatever the test
-waits on returns. A test still not done GRACE seconds later has a main thread that cannot
-come back: SIGABRT to pytest, whose faulthandler prints every thread's Python stack, and the
-run ends.
+with its CPU, the threads of pytest and of the busiest few below it with their CPU and kernel
+wait channel, every thread of the machine in uninterruptible sleep (D) with its syscall, the
+path that names and its kernel stack, and gdb's native backtraces of pytest and of the
+busiest few below it (not of a process with a thread in D state: gdb would wait on it).
+Then FIRED_FILE is written (the test's teardown fails it), and every process below pytest is
+SIGKILLed, so that whatever the test waits on returns. A test still not done GRACE seconds
+later has a main thread that cannot come back: SIGABRT to pytest, whose faulthandler prints
+every thread's Python stack, and the run ends.
 """
 
 import contextlib
@@ -26,7 +28,7 @@ import sys
 import time
 
 BACKTRACES = 3  # processes below pytest whose native stacks the report shows, busiest first
-GDB_TIMEOUT = 60
+GDB_TIMEOUT = 30
 
 
 def main(pytest_pid: int, limit: float, grace: float, fired_file: str) -> None:
@@ -78,10 +80,19 @@ def fire(pytest_pid: int, test: str, limit: float, fired_file: str) -> None:
            ps(pids | {pytest_pid}),
            f"--- pytest's threads (pid {pytest_pid}) and where the kernel has them waiting:",
            threads(pytest_pid)]  # fmt: skip
+    for pid in busiest(pids)[:BACKTRACES]:
+        out += [f"--- threads of pid {pid} (busiest first):", threads(pid, by_cpu=True)]
+    stuck = uninterruptible()
+    out += ["--- threads in uninterruptible sleep (D), system-wide: what they wait in:",
+            "\n".join(describe(*t) for t in stuck) or "(none)"]  # fmt: skip
     if shutil.which("gdb"):
+        held = {pid for pid, _ in stuck}
         for pid in [pytest_pid, *busiest(pids)[:BACKTRACES]]:
             who = "pytest" if pid == pytest_pid else f"pid {pid}"
-            out += [f"--- native backtrace of {who}:", backtrace(pid)]
+            trace = "(skipped: a thread of it is in D state, which gdb waits on)"
+            if pid not in held:
+                trace = backtrace(pid)
+            out += [f"--- native backtrace of {who}:", trace]
     out += [f"=== hang guard: SIGKILL to {sorted(pids)}; the test fails\n"]
     emit("\n".join(out))
     with open(fired_file, "w") as f:
@@ -149,8 +160,66 @@ def ps(pids: set[int]) -> str:
     )
 
 
-def threads(pid: int) -> str:
-    return run(["ps", "-L", "-o", "tid,stat,pcpu,wchan:32,comm", "-p", str(pid)])
+def threads(pid: int, *, by_cpu: bool = False) -> str:
+    sort = ["--sort=-pcpu"] if by_cpu else []
+    return run(["ps", "-L", "-o", "tid,stat,pcpu,time,wchan:32,comm", *sort, "-p", str(pid)])
+
+
+# Syscalls whose argument names a path, by number (x86-64): which argument it is.
+PATH_ARGUMENT = {2: 0, 4: 0, 6: 0, 21: 0, 82: 0, 83: 0, 84: 0, 87: 0, 257: 1, 262: 1, 263: 1,
+                 332: 1}  # fmt: skip
+SYSCALL_NAMES = {2: "open", 4: "stat", 6: "lstat", 21: "access", 82: "rename", 83: "mkdir",
+                 84: "rmdir", 87: "unlink", 257: "openat", 262: "newfstatat", 263: "unlinkat",
+                 332: "statx"}  # fmt: skip
+
+
+def uninterruptible() -> list[tuple[int, int]]:
+    """(pid, tid) of every thread on the machine in D state (a kernel wait no signal ends)."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        with contextlib.suppress(OSError):
+            for tid in os.listdir(f"/proc/{entry}/task"):
+                with contextlib.suppress(OSError), open(f"/proc/{entry}/task/{tid}/stat") as f:
+                    if f.read().rsplit(")", 1)[1].split()[0] == "D":
+                        found.append((int(entry), int(tid)))
+    return found
+
+
+def describe(pid: int, tid: int) -> str:
+    """A thread blocked in the kernel: its names, wait channel, syscall (with the path it
+    names, read from the process's memory) and kernel stack, as far as /proc shows them."""
+    base = f"/proc/{pid}/task/{tid}"
+    parts = [f"pid {pid} tid {tid} ({read(f'/proc/{pid}/comm')}/{read(f'{base}/comm')}) "
+             f"waiting in {read(f'{base}/wchan') or '?'}"]  # fmt: skip
+    call = read(f"{base}/syscall").split()
+    if call and call[0].isdigit():
+        number = int(call[0])
+        line = f"  syscall {SYSCALL_NAMES.get(number, number)}"
+        if number in PATH_ARGUMENT and len(call) > PATH_ARGUMENT[number] + 1:
+            line += f" path {c_string(pid, int(call[PATH_ARGUMENT[number] + 1], 16))!r}"
+        parts.append(line)
+    parts += [f"  {ln}" for ln in read(f"{base}/stack").splitlines()[:12]]
+    return "\n".join(parts)
+
+
+def c_string(pid: int, address: int) -> str:
+    """The NUL-terminated string at `address` in process `pid` (root reads any), or why not."""
+    try:
+        with open(f"/proc/{pid}/mem", "rb") as mem:
+            mem.seek(address)
+            return mem.read(512).split(b"\0", 1)[0].decode(errors="replace")
+    except (OSError, ValueError, OverflowError) as e:
+        return f"(unreadable: {e})"
+
+
+def read(path: str) -> str:
+    try:
+        with open(path) as f:
+            return f.read().strip()
+    except OSError:
+        return ""
 
 
 def busiest(pids: set[int]) -> list[int]:

@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 HERE = Path(__file__).parent
@@ -129,3 +130,30 @@ def test_waits_forever():
     assert "hang guard: the watchdog had exited (-9); restarted" in out
     assert "hang guard: test_inner.py::test_waits_forever still running after 2 s" in out
     assert "3 passed, 1 error" in out  # the killer and the next pass; the hung one errs
+
+
+def test_the_report_names_the_syscall_and_path_a_thread_is_blocked_in(tmp_path):
+    """What the report says of a thread stuck in the kernel (for every thread in D state):
+    shown here on one blocked in open() of a FIFO nobody writes to (S state, not D: no test
+    can make a D state on purpose, but /proc describes both alike)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("hang_watchdog", HERE / "hang_watchdog.py")
+    watchdog = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(watchdog)
+    fifo = tmp_path / "no-writer"
+    os.mkfifo(fifo)
+    child = subprocess.Popen([sys.executable, "-c", f"open({str(fifo)!r})"])
+    try:
+        deadline = time.monotonic() + 20
+        said = ""
+        while "path" not in said and time.monotonic() < deadline:
+            time.sleep(0.1)
+            said = watchdog.describe(child.pid, child.pid)
+        assert f"pid {child.pid} tid {child.pid} (python" in said, said
+        assert f"syscall openat path {str(fifo)!r}" in said, said
+        assert "fifo_open" in said  # the wait channel, or the kernel stack where readable
+    finally:
+        child.kill()
+        child.wait()
+    assert (os.getpid(), os.getpid()) not in watchdog.uninterruptible()
