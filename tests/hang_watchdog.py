@@ -107,6 +107,7 @@ def abort(pytest_pid: int, test: str, grace: float) -> None:
          "killed: pytest's main thread is stuck; SIGABRT to pytest, whose faulthandler prints "
          "every thread's Python stack\n")  # fmt: skip
     with contextlib.suppress(ProcessLookupError):
+        os.kill(pytest_pid, signal.SIGCONT)  # a stopped process would not act on the abort
         os.kill(pytest_pid, signal.SIGABRT)
         deadline = time.monotonic() + 15
         while alive(pytest_pid) and time.monotonic() < deadline:
@@ -232,6 +233,10 @@ def busiest(pids: set[int]) -> list[int]:
 
 def backtrace(pid: int) -> str:
     out = run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 16"], GDB_TIMEOUT)
+    # A gdb killed at its timeout leaves the process it attached to stopped (T), and a stopped
+    # pytest ends the run instead of failing one test (seen in CI): let it go on either way.
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(pid, signal.SIGCONT)
     lines = [ln[:240] for ln in out.splitlines() if ln.startswith(("#", "Thread"))]
     return "\n".join(lines[:400]) or out[-2000:]
 

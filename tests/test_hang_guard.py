@@ -157,3 +157,26 @@ def test_the_report_names_the_syscall_and_path_a_thread_is_blocked_in(tmp_path):
         child.kill()
         child.wait()
     assert (os.getpid(), os.getpid()) not in watchdog.uninterruptible()
+
+
+def test_a_stopped_pytest_is_continued_after_the_report_and_the_run_goes_on(tmp_path):
+    """gdb's attach stops its target; a gdb ended at its timeout used to leave pytest stopped,
+    and the run was killed at the grace instead of failing one test (a CI run today)."""
+    run = inner_pytest(
+        tmp_path,
+        """
+import os
+import signal
+
+def test_stops_itself():
+    os.kill(os.getpid(), signal.SIGSTOP)  # stopped as a dead gdb leaves it; the report continues it
+
+def test_after_it():
+    pass
+""",
+        grace="30",
+    )
+    out = run.stdout + run.stderr
+    assert run.returncode == 1, out  # one test failed; the run was not killed
+    assert "hang guard: test_inner.py::test_stops_itself still running after 2 s" in out
+    assert "2 passed, 1 error" in out  # it passes once continued, then errs as hung
