@@ -115,8 +115,7 @@ def _tell(line: str) -> None:
     so that later tests are still guarded rather than each failing on a broken pipe."""
     global _watchdog
     try:
-        _watchdog.stdin.write(line.encode() + b"\n")
-        _watchdog.stdin.flush()
+        _send(line)
     except BrokenPipeError:
         with contextlib.suppress(BrokenPipeError):  # flushing fails again; closed all the same
             _watchdog.stdin.close()
@@ -124,5 +123,9 @@ def _tell(line: str) -> None:
         terminal = _config.pluginmanager.get_plugin("terminalreporter")
         terminal.write_line(f"hang guard: the watchdog had exited ({code}); restarted")
         _watchdog = _start_watchdog()
-        _watchdog.stdin.write(line.encode() + b"\n")
-        _watchdog.stdin.flush()
+        _send(line)
+
+
+def _send(line: str) -> None:
+    _watchdog.stdin.write(line.encode() + b"\n")
+    _watchdog.stdin.flush()

@@ -80,14 +80,15 @@ def fire(pytest_pid: int, test: str, limit: float, fired_file: str) -> None:
            ps(pids | {pytest_pid}),
            f"--- pytest's threads (pid {pytest_pid}) and where the kernel has them waiting:",
            threads(pytest_pid)]  # fmt: skip
-    for pid in busiest(pids)[:BACKTRACES]:
+    top = busiest(pids)[:BACKTRACES]
+    for pid in top:
         out += [f"--- threads of pid {pid} (busiest first):", threads(pid, by_cpu=True)]
     stuck = uninterruptible()
     out += ["--- threads in uninterruptible sleep (D), system-wide: what they wait in:",
             "\n".join(describe(*t) for t in stuck) or "(none)"]  # fmt: skip
     if shutil.which("gdb"):
         held = {pid for pid, _ in stuck}
-        for pid in [pytest_pid, *busiest(pids)[:BACKTRACES]]:
+        for pid in [pytest_pid, *top]:
             who = "pytest" if pid == pytest_pid else f"pid {pid}"
             trace = "(skipped: a thread of it is in D state, which gdb waits on)"
             if pid not in held:
@@ -116,11 +117,12 @@ def abort(pytest_pid: int, test: str, grace: float) -> None:
             os.kill(pytest_pid, signal.SIGKILL)  # faulthandler off, or stuck itself
 
 
-def stat(pid: int) -> list[str] | None:
-    """The fields of /proc/PID/stat after the command's name (state, ppid, ...); None when
-    the process is gone."""
+def stat(pid: int, tid: int | None = None) -> list[str] | None:
+    """The fields of /proc/PID/stat (or of its thread TID) after the command's name (state,
+    ppid, ...); None when the process is gone."""
+    path = f"/proc/{pid}/stat" if tid is None else f"/proc/{pid}/task/{tid}/stat"
     try:
-        with open(f"/proc/{pid}/stat") as f:
+        with open(path) as f:
             return f.read().rsplit(")", 1)[1].split()
     except OSError:
         return None
@@ -166,12 +168,11 @@ def threads(pid: int, *, by_cpu: bool = False) -> str:
     return run(["ps", "-L", "-o", "tid,stat,pcpu,time,wchan:32,comm", *sort, "-p", str(pid)])
 
 
-# Syscalls whose argument names a path, by number (x86-64): which argument it is.
-PATH_ARGUMENT = {2: 0, 4: 0, 6: 0, 21: 0, 82: 0, 83: 0, 84: 0, 87: 0, 257: 1, 262: 1, 263: 1,
-                 332: 1}  # fmt: skip
-SYSCALL_NAMES = {2: "open", 4: "stat", 6: "lstat", 21: "access", 82: "rename", 83: "mkdir",
-                 84: "rmdir", 87: "unlink", 257: "openat", 262: "newfstatat", 263: "unlinkat",
-                 332: "statx"}  # fmt: skip
+# Syscalls that name a path, by number (x86-64): their name, and which argument the path is.
+PATH_SYSCALLS = {2: ("open", 0), 4: ("stat", 0), 6: ("lstat", 0), 21: ("access", 0),
+                 82: ("rename", 0), 83: ("mkdir", 0), 84: ("rmdir", 0), 87: ("unlink", 0),
+                 257: ("openat", 1), 262: ("newfstatat", 1), 263: ("unlinkat", 1),
+                 332: ("statx", 1)}  # fmt: skip
 
 
 def uninterruptible() -> list[tuple[int, int]]:
@@ -182,9 +183,9 @@ def uninterruptible() -> list[tuple[int, int]]:
             continue
         with contextlib.suppress(OSError):
             for tid in os.listdir(f"/proc/{entry}/task"):
-                with contextlib.suppress(OSError), open(f"/proc/{entry}/task/{tid}/stat") as f:
-                    if f.read().rsplit(")", 1)[1].split()[0] == "D":
-                        found.append((int(entry), int(tid)))
+                fields = stat(int(entry), int(tid))
+                if fields is not None and fields[0] == "D":
+                    found.append((int(entry), int(tid)))
     return found
 
 
@@ -196,10 +197,10 @@ def describe(pid: int, tid: int) -> str:
              f"waiting in {read(f'{base}/wchan') or '?'}"]  # fmt: skip
     call = read(f"{base}/syscall").split()
     if call and call[0].isdigit():
-        number = int(call[0])
-        line = f"  syscall {SYSCALL_NAMES.get(number, number)}"
-        if number in PATH_ARGUMENT and len(call) > PATH_ARGUMENT[number] + 1:
-            line += f" path {c_string(pid, int(call[PATH_ARGUMENT[number] + 1], 16))!r}"
+        name, argument = PATH_SYSCALLS.get(int(call[0]), (call[0], None))
+        line = f"  syscall {name}"
+        if argument is not None and len(call) > argument + 1:
+            line += f" path {c_string(pid, int(call[argument + 1], 16))!r}"
         parts.append(line)
     parts += [f"  {ln}" for ln in read(f"{base}/stack").splitlines()[:12]]
     return "\n".join(parts)

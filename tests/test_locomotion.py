@@ -188,6 +188,7 @@ def test_a_tiny_ppo_run_exports_the_actor_sb3_runs_and_resumes(tmp_path, squash)
 
 def test_train_supervisor_ppo_refuses_ars_settings_and_other_checkpoints(tmp_path, capsys):
     from dart_locomotion.ars_cli import main
+    from dart_locomotion.ppo import PPOConfig, PPOTrainer
 
     assert main(["--algo", "ppo", "--env", "hopper", "--n-top", "2"]) == 2
     assert "--n-top: ARS settings; --algo ppo takes none" in capsys.readouterr().err
@@ -195,6 +196,11 @@ def test_train_supervisor_ppo_refuses_ars_settings_and_other_checkpoints(tmp_pat
     assert "must end in .zip" in capsys.readouterr().err
     assert main(["--env", "hopper", "--squash"]) == 2
     assert "--squash is a PPO setting" in capsys.readouterr().err
+    # --squash on a run made without it: a resumed run keeps its settings, so it is refused
+    plain = tmp_path / "plain.zip"
+    PPOTrainer(PPOConfig(env="hopper", max_steps=128, n_steps=128)).save_checkpoint(plain)
+    assert main(["--algo", "ppo", "--env", "hopper", "--squash", "--checkpoint", str(plain)]) == 2
+    assert f"{plain} is a run without --squash" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d", "humanoid"])

@@ -74,6 +74,12 @@ ALGORITHMS = {
 }
 
 
+def _algorithm_key(algo: str, config) -> str:
+    """ALGORITHMS' key of a run: its --algo, or "ppo_squash" for a squashed PPO run (a
+    resumed run's own setting, whatever this call's --squash says)."""
+    return "ppo_squash" if algo == "ppo" and config.squash else algo
+
+
 def _ppo_trainer(args):
     from dart_locomotion.ppo import PPOConfig, PPOTrainer
 
@@ -160,9 +166,7 @@ def main(argv=None) -> int:
         metadata = {
             "env": args.env,
             "gym_id": ENVS[args.env].gym_id,
-            "algorithm": ALGORITHMS[
-                "ppo_squash" if getattr(trainer.config, "squash", False) else args.algo
-            ],
+            "algorithm": ALGORITHMS[_algorithm_key(args.algo, trainer.config)],
             "config": trainer.config.__dict__,
             "return": final,
             "return_episodes": args.final_episodes,
