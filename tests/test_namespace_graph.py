@@ -2,8 +2,11 @@
 in parallel, each with its own recorder, and one `train` run learns from both sessions
 (before, training a namespaced session failed with KeyError: '/robot2/hsr/episode')."""
 
+import contextlib
 import re
 import subprocess
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import pytest
 import rclpy
@@ -25,14 +28,71 @@ EPISODES = 3
 CONTRACT = ("hsr/head_camera/image_raw", "hsr/episode", "dart/supervisor/cmd_vel", "hsr/cmd_vel")
 
 
-def robot_nodes(namespace: str, data, logs, domain: int, seed: int) -> list[NodeProcess]:
+FASTDDS = "{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}"
+PROFILE = Path(__file__).parents[1] / "src" / "dart_interface" / "dart_interface" / "fastdds.xml"
+
+
+def udp_only_profile(directory: Path) -> Path:
+    """The graph's Fast DDS profile (fastdds.xml) without its shared-memory transport, its
+    UDPv4 transport kept to the loopback interface.
+
+    Two robots' graphs starting at once hung this test in 2 of about 12 fresh-clone runs on
+    this project's VM kernel (6.18.44-fc): the kernel's hung-task detector showed a recorder's
+    unlink and DDS receive threads' path lookups blocked for minutes on one directory's lock
+    (README). Those calls are Fast DDS's shared-memory transport at work in /dev/shm, opening
+    and cleaning its port and segment files as participants come and go, and a hung unlink
+    holds /dev/shm for every later process. This test is about namespaces, not the transport,
+    so its nodes talk UDPv4 only; the single-robot graph tests keep shared memory. Under
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (graph_env) a participant gets a shared-memory
+    transport of Fast DDS's defaults whatever the profile says (measured: a 0.5 MiB segment and
+    two port files in /dev/shm), so these nodes run with SUBNET, 127.0.0.1 as their static peer
+    and the interface whitelist here: no packet leaves the host (eth0's counters did not
+    move over a run), and the test's own domain keeps other graphs out."""
+    ET.register_namespace("", FASTDDS[1:-1])
+    tree = ET.parse(PROFILE)
+    shm = [d for d in tree.iter(f"{FASTDDS}transport_descriptor")
+           if d.findtext(f"{FASTDDS}type") == "SHM"]  # fmt: skip
+    assert len(shm) == 1, "fastdds.xml: expected one SHM transport descriptor"
+    shm_id = shm[0].findtext(f"{FASTDDS}transport_id")
+    for parent in list(tree.iter()):
+        for child in list(parent):
+            if child is shm[0] or (child.tag == f"{FASTDDS}transport_id"
+                                   and child.text == shm_id):  # fmt: skip
+                parent.remove(child)
+    udp = next(d for d in tree.iter(f"{FASTDDS}transport_descriptor")
+               if d.findtext(f"{FASTDDS}type") == "UDPv4")  # fmt: skip
+    allowed = ET.SubElement(udp, f"{FASTDDS}interfaceWhiteList")
+    ET.SubElement(allowed, f"{FASTDDS}address").text = "127.0.0.1"
+    path = directory / "fastdds_udp_only.xml"
+    tree.write(path, xml_declaration=True, encoding="UTF-8")
+    return path
+
+
+def shared_memory_files(pid: int) -> set[str]:
+    """The Fast DDS files in /dev/shm that process `pid` and its descendants have mapped."""
+    parents = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):  # it ended meanwhile
+            # pid (comm) state ppid ...: comm may hold spaces and parentheses
+            parents[int(stat.parent.name)] = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+    family, mapped = {pid}, set()
+    while grown := {p for p, parent in parents.items() if parent in family} - family:
+        family |= grown
+    for member in family:
+        with contextlib.suppress(OSError), open(f"/proc/{member}/maps") as maps:
+            mapped |= {line.split()[-1] for line in maps if "/dev/shm/fastrtps" in line}
+    return mapped
+
+
+def robot_nodes(namespace: str, data, logs, domain: int, seed: int, env: dict
+                ) -> list[NodeProcess]:  # fmt: skip
     moved = {"__ns": namespace}
     logs = logs / namespace.strip("/")
     logs.mkdir(parents=True)
     return [
         NodeProcess("dart_teleop", "recorder", {"data_dir": str(data),
                                                 "session": namespace.strip("/")},
-                    domain=domain, log_dir=logs, remaps=moved),
+                    domain=domain, log_dir=logs, remaps=moved, env=env),
         # Lockstep: two real-time graphs on 2 loaded cores left a teleop frames behind (15
         # images without a label in one CI run); lockstep answers every one, whatever the load.
         # The writers wait for their readers, matched on their own side, as the product's
@@ -44,11 +104,11 @@ def robot_nodes(namespace: str, data, logs, domain: int, seed: int) -> list[Node
                                        "lockstep": True, "image_width": 64,
                                        "image_height": 48, "wait_for_subscribers": 2,
                                        "wait_for_state_subscribers": 2},
-                    domain=domain, log_dir=logs, remaps=moved),
+                    domain=domain, log_dir=logs, remaps=moved, env=env),
         NodeProcess("dart_teleop", "injector", {"mode": "none", "wait_for_subscribers": 3},
-                    domain=domain, log_dir=logs, remaps=moved),
+                    domain=domain, log_dir=logs, remaps=moved, env=env),
         NodeProcess("dart_teleop", "teleop", {"source": "algorithmic"}, domain=domain,
-                    log_dir=logs, remaps=moved),
+                    log_dir=logs, remaps=moved, env=env),
     ]  # fmt: skip
 
 
@@ -70,7 +130,12 @@ def test_two_namespaced_robots_collect_in_parallel_and_train_together(
     tmp_path, domain, robot_contexts
 ):
     logs, data = tmp_path / "logs", tmp_path / "data"
-    graphs = {ns: robot_nodes(ns, data, logs, domain, seed=3 + 10 * i)
+    env = {
+        "FASTRTPS_DEFAULT_PROFILES_FILE": str(udp_only_profile(tmp_path)),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
+        "ROS_STATIC_PEERS": "127.0.0.1",
+    }
+    graphs = {ns: robot_nodes(ns, data, logs, domain, seed=3 + 10 * i, env=env)
               for i, ns in enumerate(ROBOTS)}  # fmt: skip
     probes = {ns: SimProbe(context) for ns, context in zip(ROBOTS, robot_contexts, strict=True)}
     teleops = {ns: {} for ns in ROBOTS}  # the latest teleop status per robot
@@ -94,6 +159,9 @@ def test_two_namespaced_robots_collect_in_parallel_and_train_together(
                 ),
                 60,
             ), teleops[namespace]
+        for namespace, nodes in graphs.items():  # no node has a file in /dev/shm mapped
+            assert {n.name: shared_memory_files(n.pid) for n in nodes} == {
+                n.name: set() for n in nodes}, namespace  # fmt: skip
         for k in range(EPISODES):  # both robots run each episode at once
             for probe in probes.values():
                 probe.reset()
