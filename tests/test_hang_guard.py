@@ -4,6 +4,8 @@ module fixture's; a test whose main thread is stuck in C code holding the GIL (w
 call that never returns does to rclpy) ends the run with every thread's stack. Run in an
 inner pytest with short limits, on a copy of the suite's conftest and watchdog."""
 
+import ctypes
+import importlib.util
 import os
 import shutil
 import subprocess
@@ -13,6 +15,14 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).parent
+
+
+def load_watchdog():
+    """hang_watchdog.py as a module (it is a script beside the tests, not a package's)."""
+    spec = importlib.util.spec_from_file_location("hang_watchdog", HERE / "hang_watchdog.py")
+    watchdog = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(watchdog)
+    return watchdog
 
 
 def marks() -> set[Path]:
@@ -136,11 +146,7 @@ def test_the_report_names_the_syscall_and_path_a_thread_is_blocked_in(tmp_path):
     """What the report says of a thread stuck in the kernel (for every thread in D state):
     shown here on one blocked in open() of a FIFO nobody writes to (S state, not D: no test
     can make a D state on purpose, but /proc describes both alike)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("hang_watchdog", HERE / "hang_watchdog.py")
-    watchdog = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(watchdog)
+    watchdog = load_watchdog()
     fifo = tmp_path / "no-writer"
     os.mkfifo(fifo)
     child = subprocess.Popen([sys.executable, "-c", f"open({str(fifo)!r})"])
@@ -180,3 +186,14 @@ def test_after_it():
     assert run.returncode == 1, out  # one test failed; the run was not killed
     assert "hang guard: test_inner.py::test_stops_itself still running after 2 s" in out
     assert "2 passed, 1 error" in out  # it passes once continued, then errs as hung
+
+
+def test_a_path_is_read_from_the_process_memory_or_the_report_says_why_not():
+    """describe() names the path a blocked syscall was given by reading the caller's memory;
+    an address it cannot read gives the reason in its place, never an exception in the report."""
+    watchdog = load_watchdog()
+    path = ctypes.create_string_buffer(b"/dev/shm/fastrtps_port7000\0trailing")
+    assert watchdog.c_string(os.getpid(), ctypes.addressof(path)) == "/dev/shm/fastrtps_port7000"
+    assert watchdog.c_string(os.getpid(), 0).startswith("(unreadable: ")  # page 0: never mapped
+    assert watchdog.c_string(os.getpid(), 1 << 70).startswith("(unreadable: ")  # past off_t
+    assert watchdog.c_string(2**22 + 7, 0).startswith("(unreadable: ")  # above pid_max: no such
