@@ -467,6 +467,41 @@ def test_the_table_gives_the_collection_reward_against_the_supervisors_early_and
     assert "| of the supervisor's | iterations 2..5 |" in table
 
 
+def test_dart_is_paired_with_every_method_seed_by_seed():
+    """The paired comparison: DART's reward minus each method's within a seed (same first
+    demonstration, same evaluation starts), its t-interval over seeds and DART's wins; a seed
+    where the seed's own difficulty moves both methods cancels out of it."""
+    from dart_locomotion.results import interval, markdown, paired, summarise
+
+    def record(seed, dart, bc):
+        def method(rewards):
+            return {"evaluations": [{"iteration": k, "reward": r, "fit_seconds": 1.0}
+                                    for k, r in zip((5, 10), rewards, strict=True)],
+                    "iterations": [{"iteration": 1, "collection_reward": 10.0}]}  # fmt: skip
+
+        return {"env": "hopper", "seed": seed, "supervisor": {"eval_reward": 100.0},
+                "methods": {"bc": method(bc), "dart": method(dart)}}  # fmt: skip
+
+    # Seeds 0-2: hard, middling, easy starts (both methods move with them); DART ahead by
+    # 18, 20, 22 after 10 and behind by 5 in one seed after 5.
+    records = [record(0, [40, 118], [45, 100]), record(1, [60, 520], [50, 500]),
+               record(2, [90, 922], [80, 900])]  # fmt: skip
+    at5, at10 = paired(records, "dart", "bc")
+    assert at10 == {"iteration": 10, "higher": 3, **interval([18, 20, 22])}
+    assert at10["low"] > 0  # beyond the interval paired, though the two intervals overlap:
+    side_by_side = interval([118, 520, 922]), interval([100, 500, 900])
+    assert side_by_side[0]["low"] < side_by_side[1]["high"]
+    assert at5["higher"] == 2 and at5["mean"] == pytest.approx(5)
+    assert paired(records, "dart", "dagger") == []  # a method no seed ran
+    summary = summarise(records)["hopper"]
+    assert list(summary["paired"]) == ["bc"] and summary["paired"]["bc"][1] == at10
+    row = next(ln for ln in markdown(summarise(records)).splitlines() if "dart − bc" in ln)
+    assert row == f"| dart − bc | 5 ± {at5['high'] - 5:.0f} (2 of 3) | 20 ± 5 (3 of 3) |", row
+    without = [{**r, "methods": {"bc": r["methods"]["bc"]}} for r in records]
+    assert "paired" not in summarise(without)["hopper"]
+    assert "dart − " not in markdown(summarise(without))
+
+
 def test_each_environment_defaults_to_the_papers_size():
     """Appendix: 20 iterations (evaluations 5, 10, 15, 20; updates 2, 8); Humanoid 200, with
     evaluations 50, 100, 150, 200 and DAgger-B and DART retrained after 50 supervisor

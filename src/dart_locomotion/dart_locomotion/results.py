@@ -1,18 +1,20 @@
 """Summaries over seeds (mean and 95% interval) and the figure of the paper's Fig. 3 shape.
 
 Raw results are the per-seed records of `protocol.run_protocol`; `summarise` reduces them per
-environment and method; `plot` draws, per environment, the learned policy's reward per number
-of demonstrations, the reward of the executed demonstrations during collection (with the
-supervisor's own), and the learner's fit time at each evaluation.
+environment and method, and pairs DART with every other method seed by seed (`paired`); `plot`
+draws, per environment, the learned policy's reward per number of demonstrations, the reward of
+the executed demonstrations during collection (with the supervisor's own), and the learner's fit
+time at each evaluation.
 """
 
 import math
 
 import numpy as np
 
-__all__ = ["interval", "markdown", "plot", "summarise"]
+__all__ = ["interval", "markdown", "paired", "plot", "summarise"]
 
 EARLY = 5  # the last of the "early iterations" whose collection reward the table shows
+PAIRED_WITH = "dart"  # the method that `paired` compares every other one with
 
 # Student's t 0.975 quantiles by degrees of freedom (beyond the table: the normal's 1.96).
 _T975 = {
@@ -88,7 +90,35 @@ def summarise(records: list[dict]) -> dict:
                     for j, k in enumerate(iters)
                 ],
             }
+        if PAIRED_WITH in env_out["methods"]:
+            others = [m for m in env_out["methods"] if m != PAIRED_WITH]
+            env_out["paired"] = {m: paired(runs, PAIRED_WITH, m) for m in others}
         out[env] = env_out
+    return out
+
+
+def paired(records: list[dict], method: str, other: str) -> list[dict]:
+    """`method`'s reward minus `other`'s, seed by seed, at each evaluation: mean, 95%
+    t-interval and in how many seeds `method` was higher.
+
+    Within a seed every method starts from the same first demonstration and is evaluated on
+    the same starts, so the difference per seed removes what the seed's starts and supervisor
+    do to both: the interval of the difference is the paired comparison, narrower than the
+    two methods' own intervals side by side when they move together. Seeds that lack either
+    method are left out."""
+    runs = [r for r in records if method in r["methods"] and other in r["methods"]]
+    if not runs:
+        return []
+    out = []
+    for j, e in enumerate(runs[0]["methods"][method]["evaluations"]):
+        diff = np.array(
+            [
+                r["methods"][method]["evaluations"][j]["reward"]
+                - r["methods"][other]["evaluations"][j]["reward"]
+                for r in runs
+            ]
+        )
+        out.append(dict(iteration=e["iteration"], higher=int((diff > 0).sum()), **interval(diff)))
     return out
 
 
@@ -148,8 +178,27 @@ def markdown(summary: dict) -> str:
                       _cell(m["fit_seconds"][-1], 1)]  # fmt: skip
             lines.append(f"| {name} | " + " | ".join(cells) + " |")
         lines += _loss_table(methods, evals)
+        lines += _paired_table(data.get("paired", {}), evals)
         lines.append("")
     return "\n".join(lines)
+
+
+def _paired_table(pairs: dict, evals: list) -> list[str]:
+    if not pairs:
+        return []
+    rows = [
+        "",
+        f"{PAIRED_WITH} minus each method, seed by seed (same first demonstration and "
+        f"evaluation starts): mean ± 95% t-interval half-width (seeds where {PAIRED_WITH} was "
+        "higher):",
+        "",
+        "| method | " + " | ".join(f"@{k}" for k in evals) + " |",
+        "|---|" + "---|" * len(evals),
+    ]
+    for other, points in pairs.items():
+        cells = [f"{_cell(p)} ({p['higher']} of {p['n']})" for p in points]
+        rows.append(f"| {PAIRED_WITH} − {other} | " + " | ".join(cells) + " |")
+    return rows
 
 
 def plot(summary: dict, path) -> None:
