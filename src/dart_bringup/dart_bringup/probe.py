@@ -14,6 +14,7 @@ Labels are stamped with distinct stamps, so each executed command is matched to 
 stamp, as the contract says.
 """
 
+import contextlib
 import time
 
 import numpy as np
@@ -32,10 +33,12 @@ from std_srvs.srv import Trigger
 from dart_bringup.launch import spin_until
 from dart_interface import names, qos
 from dart_interface.messages import action_to_twist, sigma_to_msg, twist_to_action
-from dart_interface.status import EpisodeStatus, RecorderStatus
+from dart_interface.status import EpisodeStatus, RecorderStatus, reset_message
 
 # s a fresh client waits after its service is up, before its first call (GraphProbe.ready).
 SETTLE = 0.5
+# s a reset's answer may follow the episode it started before the answer counts as lost
+LOST_ANSWER_GRACE = 2.0
 # Deep enough that a probe never drops what it counts.
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 # What the recorder must hear before episodes start: the sim's observations and status, the
@@ -160,8 +163,34 @@ class EpisodeProbe(GraphProbe):
             raise TimeoutError(f"{err}: the recorder has no publisher on {missing}") from None
 
     def reset(self, timeout: float = 30.0) -> str:
-        """Start the sim's next episode; the reset's message (it names the seed)."""
-        return self.call(self.reset_client, Trigger.Request(), timeout).message
+        """Start the sim's next episode; the reset's message (it names the episode and seed).
+
+        Fast DDS can drop the answer even once the service is ready (see `ready`: the sim
+        logs "failed to send response (timeout)"; a fresh-clone CI run waited out its 30 s so).
+        The reset took place all the same, and the sim announces the episode it started on
+        hsr/episode. So an episode newer than every one seen before the call stands for the
+        answer if the answer itself has not come LOST_ANSWER_GRACE seconds after it: the
+        message is rebuilt from that status (`reset_message`, as the sim writes it). The reset
+        is never sent again, which would start a second episode. TimeoutError when neither
+        comes within `timeout`."""
+        before = max(self.statuses, default=-1)
+        self.ready(self.reset_client, timeout)
+        future = self.reset_client.call_async(Trigger.Request())
+
+        def started() -> bool:
+            return max(self.statuses, default=-1) > before
+
+        self.wait(lambda: future.done() or started(), timeout,
+                  f"an answer from {self.reset_client.srv_name}")  # fmt: skip
+        with contextlib.suppress(TimeoutError):
+            self.wait(future.done, LOST_ANSWER_GRACE, "the answer after the new episode")
+        if future.done():
+            return future.result().message
+        self.reset_client.remove_pending_request(future)
+        status = self.statuses[max(self.statuses)]
+        self.node.get_logger().warning(f"{self.reset_client.srv_name}: the answer was lost; "
+                                       f"the sim announced episode {status.episode}")  # fmt: skip
+        return reset_message(status.episode, status.seed)
 
     def wait_done(self, episode: int, timeout: float = 120.0) -> EpisodeStatus:
         """The final status of the sim's episode `episode`, once it has ended."""

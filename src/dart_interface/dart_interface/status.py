@@ -8,7 +8,19 @@ live rclpy message or one deserialised from a bag by rosbags (anything with `.me
 
 from dataclasses import dataclass, field, fields
 
-__all__ = ["EpisodeStatus", "InjectorStatus", "RecorderStatus", "TeleopStatus", "TrainerStatus"]
+__all__ = [
+    "EpisodeStatus",
+    "InjectorStatus",
+    "RecorderStatus",
+    "TeleopStatus",
+    "TrainerStatus",
+    "reset_message",
+]
+
+
+def reset_message(episode: int, seed: int) -> str:
+    """The message of hsr/reset's answer: the episode the reset started and its seed."""
+    return f"episode {episode} seed {seed}"
 
 
 def _values(msg) -> dict[str, str]:

@@ -62,7 +62,7 @@ from dart_interface import names, qos
 from dart_interface.messages import stamp_key, twist_to_action
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
-from dart_interface.status import EpisodeStatus
+from dart_interface.status import EpisodeStatus, reset_message
 from hsr_sim import model as world
 from hsr_sim.env import HsrClutterEnv
 
@@ -191,7 +191,7 @@ class Sim(Node):
     def reset_callback(self, request, response):
         self.start_episode()
         response.success = True
-        response.message = f"episode {self.episode} seed {self.seed}"
+        response.message = reset_message(self.episode, self.seed)
         return response
 
     def start_episode(self) -> None:
