@@ -11,7 +11,8 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from dart_bringup.probe import EpisodeProbe
@@ -30,32 +31,29 @@ class ResetServer:
         self.node = rclpy.create_node("sim", context=self.context)
         self.episodes = self.node.create_publisher(DiagnosticStatus, names.EPISODE,
                                                    qos.LATCHED_QOS)  # fmt: skip
+        # Reentrant: a held request's pending coroutine must not keep out the next one.
         self.node.create_service(Trigger, names.RESET, self._reset,
                                  callback_group=ReentrantCallbackGroup())  # fmt: skip
         self.behaviour, self.episode, self.requests = "answer", -1, 0
-        self.released = threading.Event()
-        self.executor = MultiThreadedExecutor(num_threads=3, context=self.context)  # held answers
+        self.never = Future()  # what a held request waits for: its answer is never sent
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self.executor.spin, daemon=True)
         self.thread.start()
 
-    def _reset(self, request, response):
+    async def _reset(self, request, response):
         self.requests += 1
-        if self.behaviour == "nothing":
-            self.released.wait(60)
+        if self.behaviour in ("answer", "hold"):
+            self.episode += 1
+            status = EpisodeStatus(episode=self.episode, stamp=1, start_stamp=1,
+                                   seed=100 + self.episode)  # fmt: skip
+            self.episodes.publish(status.to_msg())
+        if self.behaviour == "answer":
+            response.success, response.message = True, "answered"
             return response
-        self.episode += 1
-        status = EpisodeStatus(
-            episode=self.episode, stamp=1, start_stamp=1, seed=100 + self.episode
-        )
-        self.episodes.publish(status.to_msg())
-        if self.behaviour == "hold":
-            self.released.wait(60)  # the client never sees this answer in time
-        response.success, response.message = True, "answered"
-        return response
+        await self.never  # the client never sees an answer, as when Fast DDS drops it
 
     def close(self) -> None:
-        self.released.set()
         self.executor.shutdown(timeout_sec=5)
         self.thread.join(5)
         self.node.destroy_node()
