@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
+from hang_watchdog import descendants  # beside this file: the suite's process-tree walk
 from rosbags.highlevel import AnyReader
 
 from dart_bringup.launch import NodeProcess
@@ -70,16 +71,9 @@ def udp_only_profile(directory: Path) -> Path:
 
 def shared_memory_files(pid: int) -> set[str]:
     """The Fast DDS files in /dev/shm that process `pid` and its descendants have mapped."""
-    parents = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        with contextlib.suppress(OSError):  # it ended meanwhile
-            # pid (comm) state ppid ...: comm may hold spaces and parentheses
-            parents[int(stat.parent.name)] = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-    family, mapped = {pid}, set()
-    while grown := {p for p, parent in parents.items() if parent in family} - family:
-        family |= grown
-    for member in family:
-        with contextlib.suppress(OSError), open(f"/proc/{member}/maps") as maps:
+    mapped = set()
+    for member in {pid} | descendants(pid):
+        with contextlib.suppress(OSError), open(f"/proc/{member}/maps") as maps:  # ended
             mapped |= {line.split()[-1] for line in maps if "/dev/shm/fastrtps" in line}
     return mapped
 
