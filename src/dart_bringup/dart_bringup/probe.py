@@ -33,12 +33,15 @@ from std_srvs.srv import Trigger
 from dart_bringup.launch import spin_until
 from dart_interface import names, qos
 from dart_interface.messages import action_to_twist, sigma_to_msg, twist_to_action
-from dart_interface.status import EpisodeStatus, RecorderStatus, reset_message
+from dart_interface.status import (
+    LOST_ANSWER_GRACE,
+    EpisodeStatus,
+    RecorderStatus,
+    reset_message,
+)
 
 # s a fresh client waits after its service is up, before its first call (GraphProbe.ready).
 SETTLE = 0.5
-# s a reset's answer may follow the episode it started before the answer counts as lost
-LOST_ANSWER_GRACE = 2.0
 # Deep enough that a probe never drops what it counts.
 DEEP = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 # What the recorder must hear before episodes start: the sim's observations and status, the

@@ -18,6 +18,12 @@ __all__ = [
 ]
 
 
+# s a reset's answer may follow the episode it started (announced on hsr/episode) before the
+# answer counts as lost: Fast DDS can drop a service's answer ("failed to send response"), and
+# the announced episode then stands for it (the probe's and the teleop's resets).
+LOST_ANSWER_GRACE = 2.0
+
+
 def reset_message(episode: int, seed: int) -> str:
     """The message of hsr/reset's answer: the episode the reset started and its seed."""
     return f"episode {episode} seed {seed}"

@@ -7,7 +7,11 @@ person's delays). Only the chosen source is imported: the teleop depends on no s
 
 Episode keys (dart_interface.keys), from the source's own buttons or from dart/operator/key:
 next (hsr/reset), discard (dart/recorder/discard, then the same start again), pause (recorder
-paused, zero labels), quit (zero label, exit 0).
+paused, zero labels), quit (zero label, exit 0). Each key reports its outcome on
+dart/teleop/status: the service's answer, or, when none comes in ANSWER_TIMEOUT s, that none
+came (Fast DDS can drop an answer although the request was carried out). A reset whose answer
+is lost counts once the sim announces the episode it started on hsr/episode (its message
+rebuilt as the sim writes it), so "next" and "discard" report the episode all the same.
 
   pub  dart/supervisor/cmd_vel (TwistStamped)      the clean label, stamped like its observation
   pub  dart/teleop/status      (DiagnosticStatus)  latched: source, input state, paused, last key
@@ -15,6 +19,9 @@ paused, zero labels), quit (zero label, exit 0).
 """
 
 import sys
+import threading
+import time
+from dataclasses import dataclass
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -31,7 +38,12 @@ from dart_interface.keys import EPISODE_KEYS, check_key
 from dart_interface.messages import command_msg
 from dart_interface.node_main import POLL, run_node
 from dart_interface.params import ParamSpec, declare_parameters
-from dart_interface.status import EpisodeStatus, TeleopStatus
+from dart_interface.status import (
+    LOST_ANSWER_GRACE,
+    EpisodeStatus,
+    TeleopStatus,
+    reset_message,
+)
 from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
 from dart_interface.throttle import Throttle
 
@@ -42,6 +54,22 @@ PARAMS = (
               read_only=True),
 )  # fmt: skip
 SERVICE_TIMEOUT = 2.0  # s a key waits for its service before it says the service is missing
+ANSWER_TIMEOUT = 10.0  # s a key waits for its service's answer before it says none came
+
+
+@dataclass
+class _Pending:
+    """A key's service call awaiting its answer."""
+
+    client: object
+    future: object
+    done: object  # what to do with the answer (a response)
+    key: str
+    prefix: str
+    deadline: float  # time.monotonic()
+    episode: int  # the newest episode announced when the call was made (-1: none)
+    newer_since: float | None = None  # when a newer episode was first seen
+    settled: bool = False  # answered, stood in for, or reported unanswered
 
 
 class Teleop(Node):
@@ -59,6 +87,8 @@ class Teleop(Node):
         self.quit = False
         self.paused = False
         self.episode = None  # the latest EpisodeStatus
+        self.pending: list[_Pending] = []  # service calls of keys awaiting their answers
+        self._pending_lock = threading.Lock()
         self.status = TeleopStatus(source)
         self.pub = self.create_publisher(TwistStamped, names.SUPERVISOR_CMD, qos.COMMAND_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TELEOP_STATUS,
@@ -73,6 +103,7 @@ class Teleop(Node):
                                  qos.LATCHED_QOS)  # fmt: skip
         self.source = factory(self, self.publish_label)
         self.create_timer(0.2, self.publish_status)
+        self.create_timer(0.2, self.check_answers)
         self.publish_status()
         self.get_logger().info(f"source={source}")
 
@@ -142,10 +173,8 @@ class Teleop(Node):
         if not client.service_is_ready():
             self._report(key, f"{prefix}no {client.srv_name} service: is that node running?")
             return
-        future = client.call_async(request)
 
-        def done(f):
-            response = f.result()
+        def done(response):
             ok = getattr(response, "success", True)
             if isinstance(response, SetParameters.Response):
                 ok = all(r.successful for r in response.results)
@@ -155,7 +184,53 @@ class Teleop(Node):
                 return
             self._report(key, f"{prefix}{text}")
 
-        future.add_done_callback(done)
+        episode = self.episode.episode if self.episode is not None else -1
+        future = client.call_async(request)
+        pending = _Pending(client, future, done, key, prefix,
+                           time.monotonic() + ANSWER_TIMEOUT, episode)  # fmt: skip
+        with self._pending_lock:
+            self.pending.append(pending)
+        future.add_done_callback(lambda f: self._claim(pending) and pending.done(f.result()))
+
+    def _claim(self, pending: _Pending) -> bool:
+        """True once per call, for whichever settles it first: its answer, or check_answers
+        (a stand-in for the answer, or the report that none came)."""
+        with self._pending_lock:
+            if pending.settled:
+                return False
+            pending.settled = True
+            self.pending.remove(pending)
+            return True
+
+    def check_answers(self) -> None:
+        """Calls whose answer has not come: a reset stands answered by the episode the sim
+        announced after it (LOST_ANSWER_GRACE s on); any other call, after ANSWER_TIMEOUT s,
+        is reported as unanswered. The request is never sent again: it may have been carried
+        out, and a second reset would start a second episode."""
+        now = time.monotonic()
+        with self._pending_lock:
+            waiting = [p for p in self.pending if not p.future.done()]
+        for p in waiting:
+            episode = self.episode
+            started = episode is not None and episode.episode > p.episode
+            if p.client is self.reset_client and started:
+                p.newer_since = p.newer_since or now
+                if now - p.newer_since >= LOST_ANSWER_GRACE:
+                    p.client.remove_pending_request(p.future)
+                    if self._claim(p):
+                        self.get_logger().warning(f"{p.client.srv_name}: the answer was lost; "
+                                                  f"the sim announced episode "
+                                                  f"{episode.episode}")  # fmt: skip
+                        message = reset_message(episode.episode, episode.seed)
+                        p.done(Trigger.Response(success=True, message=message))
+                    continue
+            if now >= p.deadline:
+                p.client.remove_pending_request(p.future)
+                if self._claim(p):
+                    self._report(p.key, f"{p.prefix}no answer from {p.client.srv_name} in "
+                                 f"{ANSWER_TIMEOUT:g} s: it may have been carried out (Fast "
+                                 "DDS can drop an answer); check before pressing the key "
+                                 "again")  # fmt: skip
 
     def _current_status(self, key: str, result: str) -> TeleopStatus:
         return TeleopStatus(self.source_name, getattr(self.source, "input", "running"),

@@ -1,0 +1,85 @@
+"""The teleop's keys report an outcome when Fast DDS drops a service's answer: a reset counts
+once the sim announces the episode it started (its message rebuilt as the sim writes it), any
+other unanswered call is reported after ANSWER_TIMEOUT, and no request is sent twice. The
+teleop node runs in this process (source joy, which needs no device) against
+reset_server.ResetServer over real DDS."""
+
+import threading
+import time
+
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from reset_server import ResetServer
+
+from dart_interface.status import LOST_ANSWER_GRACE, reset_message
+from dart_teleop import teleop as teleop_module
+from dart_teleop.teleop import Teleop
+
+pytestmark = pytest.mark.graph
+
+
+@pytest.fixture
+def server(domain):
+    server = ResetServer(domain)
+    yield server
+    server.close()
+
+
+@pytest.fixture
+def teleop(ros_context, server, monkeypatch):
+    monkeypatch.setattr(teleop_module, "ANSWER_TIMEOUT", 4.0)
+    node = Teleop(context=ros_context, parameter_overrides=[Parameter("source", value="joy")])
+    node.reports = []  # every (key, result) the node reports on dart/teleop/status
+    report = node._report
+    node._report = lambda key, result: (node.reports.append((key, result)), report(key, result))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    yield node
+    executor.shutdown(timeout_sec=5)
+    thread.join(5)
+    node.destroy_node()
+
+
+def wait_for(predicate, timeout: float) -> float:
+    """Seconds until predicate() held; AssertionError after timeout."""
+    start = time.monotonic()
+    while not predicate():
+        assert time.monotonic() - start < timeout, "timed out"
+        time.sleep(0.02)
+    return time.monotonic() - start
+
+
+def press(node: Teleop, key: str, timeout: float = 15.0) -> tuple[str, float]:
+    """Press `key`; the result it reports and the seconds it took."""
+    seen = len(node.reports)
+    node.request_episode_key(key)
+    took = wait_for(lambda: len(node.reports) > seen, timeout)
+    time.sleep(0.3)  # nothing else follows
+    assert len(node.reports) == seen + 1 and node.reports[-1][0] == key, node.reports[seen:]
+    return node.reports[-1][1], took
+
+
+def test_next_reports_the_episode_when_the_resets_answer_is_lost(server, teleop):
+    wait_for(teleop.reset_client.service_is_ready, 10)
+    time.sleep(0.5)  # a fresh client's first call can beat the server's match of it
+    assert press(teleop, "next")[0] == "answered"  # an answer that comes wins
+    wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
+
+    server.behaviour = "hold"
+    result, took = press(teleop, "next")
+    assert result == reset_message(1, 101) == "episode 1 seed 101"
+    assert took >= LOST_ANSWER_GRACE  # the answer was waited for after the episode came
+    assert server.requests == 2  # sent once: a second request would start a second episode
+
+    server.behaviour = "nothing"  # neither an answer nor an episode: said so, not resent
+    result, took = press(teleop, "next")
+    assert result.startswith("no answer from hsr/reset in 4 s: it may have been carried out")
+    assert took >= 4.0
+    assert (server.requests, server.episode) == (3, 1)
+    assert teleop.pending == []  # nothing left waiting
+
+    server.behaviour = "answer"  # the node goes on: the next answer is reported as before
+    assert press(teleop, "next")[0] == "answered" and server.requests == 4
