@@ -203,6 +203,50 @@ def test_train_supervisor_ppo_refuses_ars_settings_and_other_checkpoints(tmp_pat
     assert f"{plain} is a run without --squash" in capsys.readouterr().err
 
 
+def test_a_fixed_exploration_std_stays_fixed_through_training_and_a_resume(tmp_path, capsys):
+    """--exploration-std holds the Gaussian's std at the value given (training moves the rest
+    of the actor, never it, a resumed run included); the supervisor file says so; bad values,
+    ARS runs and a resume with another std are refused with the reason."""
+    import math
+
+    import torch
+
+    from dart_locomotion.ars_cli import main
+    from dart_locomotion.ppo import PPOConfig, PPOTrainer
+
+    ckpt, out = tmp_path / "fixed.zip", tmp_path / "fixed.npz"
+    base = ["--algo", "ppo", "--env", "hopper", "--squash", "--exploration-std", "0.3",
+            "--checkpoint", str(ckpt), "--eval-every", "1", "--final-episodes", "1"]  # fmt: skip
+    trainer = PPOTrainer(PPOConfig(env="hopper", max_steps=128, n_steps=128, squash=True,
+                                   exploration_std=0.3, eval_every=1, eval_episodes=1))  # fmt: skip
+    before = [p.detach().clone() for p in trainer.model.policy.parameters()]
+    trainer.train(log=lambda _: None, checkpoint=ckpt)
+    after = list(trainer.model.policy.parameters())
+    np.testing.assert_allclose(trainer.model.policy.log_std.exp().detach(), [0.3] * 3, rtol=1e-6)
+    moved = [not torch.equal(a.detach(), b) for a, b in zip(after, before, strict=True)]
+    assert sum(moved) >= len(moved) - 1  # every parameter but the std moved
+    assert main([*base, "--max-steps", "256", "--out", str(out)]) == 0
+    resumed = PPOTrainer.from_checkpoint(ckpt)
+    assert resumed.steps == 256 and resumed.config.exploration_std == 0.3
+    assert math.isclose(float(resumed.model.policy.log_std.exp()[0]), 0.3, rel_tol=1e-6)
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["config"]["exploration_std"] == 0.3
+    assert meta["algorithm"].endswith("trained with the Gaussian's std fixed at 0.3")
+    capsys.readouterr()
+    other = [("0.5" if a == "0.3" else a) for a in base]
+    assert main(other) == 2
+    assert "is a run with exploration_std 0.3; given --exploration-std 0.5" in (
+        capsys.readouterr().err
+    )
+    assert main(["--env", "hopper", "--exploration-std", "0.3"]) == 2
+    assert "--exploration-std is a PPO setting" in capsys.readouterr().err
+    for bad in (0.0, -1.0, math.inf, math.nan, True, "0.3"):
+        with pytest.raises(ValueError, match="exploration_std must be a positive number"):
+            PPOConfig(exploration_std=bad)
+    assert main(["--algo", "ppo", "--env", "hopper", "--exploration-std", "0"]) == 2
+    assert "exploration_std must be a positive number or None; got 0.0" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("name", ["hopper", "halfcheetah", "walker2d", "humanoid"])
 def test_the_committed_supervisors_say_what_made_them(name):
     policy, meta = load_supervisor(name)

@@ -10,6 +10,8 @@ tanh MLP by stable-baselines3's PPO at its defaults (dart_locomotion.ppo), the p
 supervisor; its --checkpoint must end in .zip and --eval-every counts PPO rollouts of 2,048
 steps. --squash (PPO only) puts the Gaussian's mean through tanh into the action limits
 (dart_locomotion.sb3_policies): a smooth supervisor rather than a clipped, bang-bang one.
+--exploration-std STD (PPO only) holds the Gaussian's std at STD on every joint instead of
+learning it, so the supervisor learns to act, and recover, under noise of that size.
 
 A second call with the same --checkpoint resumes the run where it stopped (a larger
 --max-steps extends it); --time-limit cuts one call into a piece of that many seconds.
@@ -43,6 +45,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--eval-every", type=int, default=10)
     parser.add_argument("--final-episodes", type=int, default=10)
     parser.add_argument("--squash", action="store_true", help="PPO: mean = limits * tanh(.)")
+    parser.add_argument(
+        "--exploration-std", type=float, help="PPO: the Gaussian's std, fixed; default: learned"
+    )
     parser.add_argument("--out", type=Path, help="write the supervisor .npz (+ .json) here")
     parser.add_argument(
         "--keep",
@@ -74,10 +79,16 @@ ALGORITHMS = {
 }
 
 
-def _algorithm_key(algo: str, config) -> str:
-    """ALGORITHMS' key of a run: its --algo, or "ppo_squash" for a squashed PPO run (a
-    resumed run's own setting, whatever this call's --squash says)."""
-    return "ppo_squash" if algo == "ppo" and config.squash else algo
+def _algorithm(algo: str, config) -> str:
+    """What made a run, in words: ALGORITHMS' entry for its --algo ("ppo_squash" for a
+    squashed PPO run) and its fixed exploration std if any (a resumed run's own settings,
+    whatever this call's flags say)."""
+    if algo != "ppo":
+        return ALGORITHMS[algo]
+    text = ALGORITHMS["ppo_squash" if config.squash else "ppo"]
+    if config.exploration_std is not None:
+        text += f"; trained with the Gaussian's std fixed at {config.exploration_std:g}"
+    return text
 
 
 def _ppo_trainer(args):
@@ -93,11 +104,18 @@ def _ppo_trainer(args):
             print(f"train_supervisor: {args.checkpoint} is a run without --squash; a resumed "
                   "run keeps its settings", file=sys.stderr)  # fmt: skip
             return None
+        kept = trainer.config.exploration_std
+        if args.exploration_std is not None and args.exploration_std != kept:
+            print(f"train_supervisor: {args.checkpoint} is a run with exploration_std {kept}; "
+                  f"given --exploration-std {args.exploration_std}: a resumed run keeps its "
+                  "settings", file=sys.stderr)  # fmt: skip
+            return None
         print(f"resumed {args.checkpoint} at {trainer.steps} steps", flush=True)
         return trainer
     try:
         config = PPOConfig(env=args.env, seed=args.seed, max_steps=args.max_steps,
-                           eval_every=args.eval_every, squash=args.squash)  # fmt: skip
+                           eval_every=args.eval_every, squash=args.squash,
+                           exploration_std=args.exploration_std)  # fmt: skip
     except ValueError as error:
         print(f"train_supervisor: {error}", file=sys.stderr)
         return None
@@ -123,8 +141,9 @@ def main(argv=None) -> int:
         trainer = _ppo_trainer(args)
         if trainer is None:
             return 2
-    elif args.squash:
-        print("train_supervisor: --squash is a PPO setting; --algo ars takes none",
+    elif args.squash or args.exploration_std is not None:
+        flag = "--squash" if args.squash else "--exploration-std"
+        print(f"train_supervisor: {flag} is a PPO setting; --algo ars takes none",
               file=sys.stderr)  # fmt: skip
         return 2
     elif args.checkpoint is not None and args.checkpoint.exists():
@@ -166,7 +185,7 @@ def main(argv=None) -> int:
         metadata = {
             "env": args.env,
             "gym_id": ENVS[args.env].gym_id,
-            "algorithm": ALGORITHMS[_algorithm_key(args.algo, trainer.config)],
+            "algorithm": _algorithm(args.algo, trainer.config),
             "config": trainer.config.__dict__,
             "return": final,
             "return_episodes": args.final_episodes,

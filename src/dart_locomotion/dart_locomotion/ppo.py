@@ -8,7 +8,10 @@ observations and rewards are normalised by VecNormalize (its defaults: clip 10, 
 into a numpy MLPPolicy, which is what the protocol runs, so the supervisor file needs neither
 torch nor stable-baselines3 to be used. `squash=True` trains the same network with its mean
 put through tanh into the limits (`sb3_policies.SquashedMeanPolicy`): a smooth supervisor
-instead of a bang-bang one.
+instead of a bang-bang one. `exploration_std` holds the Gaussian's standard deviation at that
+value on every action dimension instead of learning it (PPO's learned std shrinks, so its
+supervisor never acts under noise of the size DART injects; one trained under a fixed std
+has to recover from it).
 
 Checkpoints: `<path>` (the model, a .zip), `<path>.vecnorm.pkl` (the statistics) and
 `<path>.json` (steps, seconds, evaluations). A resumed run goes on from them; unlike ARS it
@@ -16,6 +19,7 @@ does not follow the course of an uncut run exactly (the environment restarts its
 """
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -41,12 +45,19 @@ class PPOConfig:
     eval_episodes: int = 5
     n_steps: int = 2048  # PPO's rollout length (its default)
     squash: bool = False  # the Gaussian's mean as limits * tanh(.) (SquashedMeanPolicy)
+    # The Gaussian's std, held fixed on every action dimension; None: learned (sb3's default)
+    exploration_std: float | None = None
 
     def __post_init__(self):
         env_spec(self.env)
         for name in ("max_steps", "horizon", "eval_every", "eval_episodes", "n_steps"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive; got {getattr(self, name)}")
+        std = self.exploration_std
+        if std is not None and (
+            isinstance(std, bool) or not isinstance(std, int | float) or not 0 < std < math.inf
+        ):
+            raise ValueError(f"exploration_std must be a positive number or None; got {std!r}")
 
 
 def mlp_from_sb3(model, venv, limits) -> MLPPolicy:
@@ -94,10 +105,16 @@ class PPOTrainer:
                 from dart_locomotion.sb3_policies import SquashedMeanPolicy
 
                 policy_class = SquashedMeanPolicy
+            kwargs = {}
+            if config.exploration_std is not None:
+                kwargs["policy_kwargs"] = {"log_std_init": math.log(config.exploration_std)}
             self.model = PPO(policy_class, self.venv, n_steps=config.n_steps, seed=config.seed,
-                             device="cpu", verbose=0)  # fmt: skip
+                             device="cpu", verbose=0, **kwargs)  # fmt: skip
         else:
             self.model, self.venv = _model, _venv
+        if config.exploration_std is not None:
+            # No gradient, so the optimiser never moves it (a loaded model's too).
+            self.model.policy.log_std.requires_grad_(False)
         self.seconds = 0.0
         self.history: list[dict] = []
         self.best = BestPolicy()
