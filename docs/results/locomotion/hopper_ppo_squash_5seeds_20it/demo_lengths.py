@@ -3,10 +3,13 @@ DART's second update) and 8-20, mean over the seeds' raw records; DART's Sigma t
 Shows whether the supervisor recovers from the noise it is given.
 
     source launch_scripts/env.sh
-    python docs/results/locomotion/hopper_ppo_squash_5seeds_20it/demo_lengths.py
+    python docs/results/locomotion/hopper_ppo_squash_5seeds_20it/demo_lengths.py [RUN ...]
+
+RUN: folders beside this one's (default: the squashed PPO runs of Hopper and HalfCheetah).
 """
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,10 +17,14 @@ import numpy as np
 RUNS = Path(__file__).resolve().parents[1]
 
 
-def main() -> None:
-    for env in ("hopper", "halfcheetah"):
-        raw = RUNS / f"{env}_ppo_squash_5seeds_20it" / "raw"
+DEFAULT = ("hopper_ppo_squash_5seeds_20it", "halfcheetah_ppo_squash_5seeds_20it")
+
+
+def main(runs=DEFAULT) -> None:
+    for run in runs:
+        raw = RUNS / run / "raw"
         records = [json.loads(f.read_text()) for f in sorted(raw.glob("*_seed*.json"))]
+        env = records[0]["env"]
         print(f"{env} ({len(records)} seeds): steps and collection reward per demonstration")
         for method in records[0]["methods"]:
             its = [i for r in records for i in r["methods"][method]["iterations"]]
@@ -34,4 +41,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:] or DEFAULT)
