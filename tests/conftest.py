@@ -55,6 +55,17 @@ def ros_context(domain):
     context.try_shutdown()
 
 
+@pytest.fixture
+def reset_server(domain):
+    """A stand-in for the sim's hsr/reset and hsr/episode on the test's domain, whose answers
+    can be held back (tests/reset_server.py)."""
+    from reset_server import ResetServer
+
+    server = ResetServer(domain)
+    yield server
+    server.close()
+
+
 def pytest_configure(config):
     """Start the watchdog with the run's real stdout and stderr (global capture is suspended
     here: keep them for a restart); it ends when pytest does (EOF on its stdin)."""

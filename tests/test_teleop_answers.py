@@ -1,8 +1,8 @@
 """The teleop's keys report an outcome when Fast DDS drops a service's answer: a reset counts
 once the sim announces the episode it started (its message rebuilt as the sim writes it), any
 other unanswered call is reported after ANSWER_TIMEOUT, and no request is sent twice. The
-teleop node runs in this process (source joy, which needs no device) against
-reset_server.ResetServer over real DDS."""
+teleop node runs in this process (source joy, which needs no device) against the
+reset_server fixture (tests/reset_server.py) over real DDS."""
 
 import threading
 import time
@@ -10,7 +10,6 @@ import time
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from reset_server import ResetServer
 
 from dart_interface.status import LOST_ANSWER_GRACE, reset_message
 from dart_teleop import teleop as teleop_module
@@ -20,14 +19,7 @@ pytestmark = pytest.mark.graph
 
 
 @pytest.fixture
-def server(domain):
-    server = ResetServer(domain)
-    yield server
-    server.close()
-
-
-@pytest.fixture
-def teleop(ros_context, server, monkeypatch):
+def teleop(ros_context, reset_server, monkeypatch):
     monkeypatch.setattr(teleop_module, "ANSWER_TIMEOUT", 4.0)
     node = Teleop(context=ros_context, parameter_overrides=[Parameter("source", value="joy")])
     node.reports = []  # every (key, result) the node reports on dart/teleop/status
@@ -62,24 +54,24 @@ def press(node: Teleop, key: str, timeout: float = 15.0) -> tuple[str, float]:
     return node.reports[-1][1], took
 
 
-def test_next_reports_the_episode_when_the_resets_answer_is_lost(server, teleop):
+def test_next_reports_the_episode_when_the_resets_answer_is_lost(reset_server, teleop):
     wait_for(teleop.reset_client.service_is_ready, 10)
     time.sleep(0.5)  # a fresh client's first call can beat the server's match of it
     assert press(teleop, "next")[0] == "answered"  # an answer that comes wins
     wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
 
-    server.behaviour = "hold"
+    reset_server.behaviour = "hold"
     result, took = press(teleop, "next")
     assert result == reset_message(1, 101) == "episode 1 seed 101"
     assert took >= LOST_ANSWER_GRACE  # the answer was waited for after the episode came
-    assert server.requests == 2  # sent once: a second request would start a second episode
+    assert reset_server.requests == 2  # sent once: a second request would start a second episode
 
-    server.behaviour = "nothing"  # neither an answer nor an episode: said so, not resent
+    reset_server.behaviour = "nothing"  # neither an answer nor an episode: said so, not resent
     result, took = press(teleop, "next")
     assert result.startswith("no answer from hsr/reset in 4 s: it may have been carried out")
     assert took >= 4.0
-    assert (server.requests, server.episode) == (3, 1)
+    assert (reset_server.requests, reset_server.episode) == (3, 1)
     assert teleop.pending == []  # nothing left waiting
 
-    server.behaviour = "answer"  # the node goes on: the next answer is reported as before
-    assert press(teleop, "next")[0] == "answered" and server.requests == 4
+    reset_server.behaviour = "answer"  # the node goes on: the next answer is reported as before
+    assert press(teleop, "next")[0] == "answered" and reset_server.requests == 4
