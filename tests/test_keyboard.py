@@ -566,7 +566,8 @@ class TestKittyTerminal:
     def test_a_release_gives_zero_at_once(self, teleop):
         probe = teleop.probe
         teleop.hold(b"\x1b[105u", 0.8, repeat=b"\x1b[105;1:2u")
-        assert probe.labels[-1] == FORWARD
+        # Waited for, not asserted at once: under load the label can arrive after the hold.
+        teleop.wait_label(lambda label: label == FORWARD, "forward while held")
         probe.spin_for(0.5)  # no repeats, no release: a kitty hold does not time out
         assert probe.labels[-1] == FORWARD
         teleop.send(b"\x1b[105;1:3u")

@@ -57,9 +57,10 @@ SERVICE_TIMEOUT = 2.0  # s a key waits for its service before it says the servic
 ANSWER_TIMEOUT = 10.0  # s a key waits for its service's answer before it says none came
 
 
-@dataclass
+@dataclass(eq=False)  # compared by identity: membership in Teleop.pending is its state
 class _Pending:
-    """A key's service call awaiting its answer."""
+    """A key's service call awaiting its answer; in Teleop.pending until settled (answered,
+    stood in for, or reported unanswered)."""
 
     client: object
     future: object
@@ -69,7 +70,6 @@ class _Pending:
     deadline: float  # time.monotonic()
     episode: int  # the newest episode announced when the call was made (-1: none)
     newer_since: float | None = None  # when a newer episode was first seen
-    settled: bool = False  # answered, stood in for, or reported unanswered
 
 
 class Teleop(Node):
@@ -196,9 +196,8 @@ class Teleop(Node):
         """True once per call, for whichever settles it first: its answer, or check_answers
         (a stand-in for the answer, or the report that none came)."""
         with self._pending_lock:
-            if pending.settled:
+            if pending not in self.pending:
                 return False
-            pending.settled = True
             self.pending.remove(pending)
             return True
 
