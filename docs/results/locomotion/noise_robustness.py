@@ -27,6 +27,12 @@ SUPERVISORS = (  # label, env, supervisor (a committed name or a file)
     ("walker2d PPO squashed, learned std (default)", "walker2d", "walker2d"),
     ("walker2d PPO squashed, std fixed 0.3", "walker2d",
      HERE / "walker2d_ppo_robust_5seeds_20it/supervisor/walker2d.npz"),
+    ("hopper ARS linear (default)", "hopper", "hopper"),
+    ("halfcheetah ARS linear (default)", "halfcheetah", "halfcheetah"),
+    ("halfcheetah PPO squashed, learned std", "halfcheetah",
+     HERE / "halfcheetah_ppo_squash_5seeds_20it/supervisor/halfcheetah.npz"),
+    ("halfcheetah PPO squashed, std fixed 0.3", "halfcheetah",
+     HERE / "halfcheetah_ppo_robust_5seeds_20it/supervisor/halfcheetah.npz"),
 )  # fmt: skip
 
 
