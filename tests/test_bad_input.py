@@ -602,9 +602,14 @@ def test_the_teleop_stops_on_a_joy_it_cannot_use_and_says_why(joy_teleop, axes, 
 def test_the_teleop_refuses_a_joy_axis_outside_minus_one_to_one(joy_teleop):
     node, probe = joy_teleop
     probe.inputs.clear()
-    drives = joy_says(node, probe, joy([0, 1e9, 0, 0, 0, 0, 0, 0]), "normal: [+100000000.0")
-    refused = any("axes[1] must be in [-1, 1]" in text for text in probe.inputs)
-    assert refused and not drives, probe.inputs  # before: a 1e8 m/s clean label
+    huge = joy([0, 1e9, 0, 0, 0, 0, 0, 0])
+    assert joy_says(node, probe, huge, "axes[1] must be in [-1, 1]"), (probe.inputs, node.log())
+    for _ in range(5):  # and it stays refused: never a 1e8 m/s clean label (as it was before)
+        probe.joy.publish(huge)
+        probe.spin_for(0.2)
+    assert node.alive(), node.log()
+    assert not any("normal: [+100000000.0" in text for text in probe.inputs), probe.inputs
+    assert joy_says(node, probe, joy([0, 0.5, 0, 0, 0, 0, 0, 0]), "normal: [+0.050"), probe.inputs
 
 
 def test_a_camera_info_that_does_not_match_its_image_is_named_and_the_images_still_train(
