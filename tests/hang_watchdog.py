@@ -12,10 +12,10 @@ with its CPU, the threads of pytest and of the busiest few below it with their C
 wait channel, every thread of the machine in uninterruptible sleep (D) with its syscall, the
 path that names and its kernel stack, and gdb's native backtraces of pytest and of the
 busiest few below it (not of a process with a thread in D state: gdb would wait on it).
-Then FIRED_FILE is written (the test's teardown fails it), and every process below pytest is
-SIGKILLed, so that whatever the test waits on returns. A test still not done GRACE seconds
-later has a main thread that cannot come back: SIGABRT to pytest, whose faulthandler prints
-every thread's Python stack, and the run ends.
+FIRED_FILE is written before the report (the test's teardown fails it), and after it every
+process below pytest is SIGKILLed, so that whatever the test waits on returns. A test still
+not done GRACE seconds later has a main thread that cannot come back: SIGABRT to pytest,
+whose faulthandler prints every thread's Python stack, and the run ends.
 """
 
 import contextlib
@@ -75,6 +75,11 @@ class Lines:
 
 
 def fire(pytest_pid: int, test: str, limit: float, fired_file: str) -> None:
+    # The mark first: gdb's detach (and backtrace's SIGCONT) lets a stopped pytest go on, and
+    # under load its teardown came before a mark written after the report, so the hung test
+    # passed (seen with two test runs at once on 2 cores).
+    with open(fired_file, "w") as f:
+        f.write(test)
     pids = descendants(pytest_pid) - {os.getpid()}
     out = [f"\n=== hang guard: {test} still running after {limit:g} s; its processes:",
            ps(pids | {pytest_pid}),
@@ -96,8 +101,6 @@ def fire(pytest_pid: int, test: str, limit: float, fired_file: str) -> None:
             out += [f"--- native backtrace of {who}:", trace]
     out += [f"=== hang guard: SIGKILL to {sorted(pids)}; the test fails\n"]
     emit("\n".join(out))
-    with open(fired_file, "w") as f:
-        f.write(test)
     for pid in pids:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)

@@ -116,9 +116,10 @@ def test_real_time_mode_stops_the_base_after_the_watchdog(domain, probe, tmp_pat
         assert moving[-1] < moving[0] - 0.01  # it drives while commanded
         probe.spin_for(1.0)  # no commands: the watchdog zeroes the command after 0.3 s
         before = len(probe.joints)
-        probe.spin_for(0.5)
+        # The sim keeps stepping in real time: 5 more states (in 0.25 s at 20 Hz; waited for,
+        # since a loaded machine can hold the sim back for half a second).
+        assert probe.spin_until(lambda: len(probe.joints) >= before + 5, 30)
         rest = [j["base_x"] for _, j in sorted(probe.joints.items())[before:]]
-        assert len(rest) >= 5  # the sim keeps stepping in real time
         assert max(rest) - min(rest) < 1e-3
         assert "no command within watchdog_timeout" in sim.log()
     assert sim.returncode == 0, sim.log()
