@@ -16,8 +16,11 @@ demo: setup
 lint: setup
 	@$(ENV) ruff check . && ruff format --check .
 
+# Test files run in TEST_WORKERS processes side by side (pytest-xdist, a file's tests in one
+# of them, so module fixtures run once); 0: all in pytest's own process, one after another.
+TEST_WORKERS ?= 2
 test: setup lint
-	@$(ENV) python -m pytest $(PYTEST_ARGS)
+	@$(ENV) python -m pytest -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 # Every benchmark with a target, 3 runs each, one table (docs/results/bench.md); exit 1 on a
 # miss. BENCH_ARGS="--quick", "--only sim_rate", "--repeat 5", "--smoke" (plumbing only,
