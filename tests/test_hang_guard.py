@@ -36,10 +36,14 @@ def inner_pytest(tmp_path, body: str, limit="2", grace="3"):
     (tmp_path / "test_inner.py").write_text(body)
     env_args = {"DART_TEST_LIMIT": limit, "DART_TEST_GRACE": grace}
     before = marks()
+    # The report may take gdb's timeout for pytest and for each of the busiest processes: the
+    # run must outlast that (it was 120 s in all, as long as the gdb calls alone could take).
+    watchdog = load_watchdog()
+    timeout = (1 + watchdog.BACKTRACES) * watchdog.GDB_TIMEOUT + 120
     run = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--rootdir",
          str(tmp_path), "-c", os.devnull, str(tmp_path / "test_inner.py")],
-        capture_output=True, text=True, timeout=120, cwd=tmp_path,
+        capture_output=True, text=True, timeout=timeout, cwd=tmp_path,
         env={**os.environ, **env_args},
     )  # fmt: skip
     # No mark is left behind, even by an aborted run: a later run must never read one (with
@@ -122,11 +126,17 @@ def test_a_watchdog_killed_from_outside_is_restarted_and_still_guards(tmp_path):
 import os
 import signal
 import subprocess
+import time
 
 def test_kills_the_watchdog():
     found = subprocess.run(["pgrep", "-P", str(os.getpid()), "-f", "hang_watchdog.py"],
                            capture_output=True, text=True, check=True)
-    os.kill(int(found.stdout.split()[0]), signal.SIGKILL)
+    pid = int(found.stdout.split()[0])
+    os.kill(pid, signal.SIGKILL)
+    # Until it has exited (a zombie: pytest has not reaped it). Before that its pipe is open,
+    # and on a loaded machine the next tests' lines went into it and were lost with it.
+    while open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z":
+        time.sleep(0.01)
 
 def test_after_it():
     pass

@@ -5,6 +5,7 @@ import fcntl
 import os
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -44,11 +45,33 @@ def segments() -> set[str]:
     return {n for n in os.listdir(SHM_DIR) if n.startswith("fastrtps_") and n.endswith("_el")}
 
 
-def wait_for_new(before: set[str], timeout: float = 30.0) -> set[str]:
+def held_by(group: int) -> set[str]:
+    """The segment and port lock files (fastrtps_*_el) that the processes of process group
+    `group` hold open: a participant holds its own open (and locked) while it lives. Told by
+    owner, not by what appeared meanwhile: other tests' nodes (make test runs two files at
+    once) make and remove segments of their own all the time."""
+    held = set()
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            if int((proc / "stat").read_text().rsplit(")", 1)[1].split()[2]) != group:
+                continue
+            for fd in os.listdir(proc / "fd"):
+                target = os.readlink(proc / "fd" / fd)
+                name = target.removeprefix(f"{SHM_DIR}/")
+                if name != target and name.startswith("fastrtps_") and name.endswith("_el"):
+                    held.add(name)
+        except OSError:  # gone meanwhile, or a descriptor closed while read
+            continue
+    return held
+
+
+def wait_for_held(group: int, timeout: float = 30.0) -> set[str]:
     deadline = time.monotonic() + timeout
-    while not (segments() - before) and time.monotonic() < deadline:
+    while not held_by(group) and time.monotonic() < deadline:
         time.sleep(0.2)
-    return segments() - before
+    return held_by(group)
 
 
 @pytest.mark.graph
@@ -56,19 +79,18 @@ def wait_for_new(before: set[str], timeout: float = 30.0) -> set[str]:
 def test_a_sigkilled_nodes_segments_go_when_it_is_stopped_a_living_ones_stay(domain, tmp_path):
     params = {"image_width": 16, "image_height": 16}
     (tmp_path / "alive").mkdir()
-    before = segments()
     alive = NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path / "alive")
     try:
         assert alive.wait_for_log("lockstep=", 60), alive.log()
-        wait_for_new(before)
+        wait_for_held(alive.pid)
         time.sleep(1.0)  # every file of its participant made
-        living = segments() - before
+        living = held_by(alive.pid)
         assert living, "the sim made no shared-memory segment"
         node = NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path)
         assert node.wait_for_log("lockstep=", 60), node.log()
-        wait_for_new(before | living)
+        wait_for_held(node.pid)
         time.sleep(2.5)  # every file made, and older than clean_zombie_segments' min_age
-        own = segments() - before - living
+        own = held_by(node.pid) - living
         assert own, "the sim made no shared-memory segment"
         os.killpg(node.pid, signal.SIGKILL)  # no clean shutdown: its files stay ...
         node.process.wait(30)
