@@ -77,7 +77,7 @@ class Lines:
 def fire(pytest_pid: int, test: str, limit: float, fired_file: str) -> None:
     # The mark first: gdb's detach (and backtrace's SIGCONT) lets a stopped pytest go on, and
     # under load its teardown came before a mark written after the report, so the hung test
-    # passed (seen with two test runs at once on 2 cores).
+    # passed (seen with make test's two test processes on 2 cores).
     with open(fired_file, "w") as f:
         f.write(test)
     pids = descendants(pytest_pid) - {os.getpid()}
