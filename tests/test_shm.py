@@ -5,9 +5,9 @@ import fcntl
 import os
 import signal
 import time
-from pathlib import Path
 
 import pytest
+from hang_watchdog import descendants  # beside this file: the suite's process-tree walk
 
 from dart_bringup.launch import NodeProcess
 from dart_bringup.shm import SHM_DIR, clean_zombie_segments
@@ -45,33 +45,28 @@ def segments() -> set[str]:
     return {n for n in os.listdir(SHM_DIR) if n.startswith("fastrtps_") and n.endswith("_el")}
 
 
-def held_by(group: int) -> set[str]:
-    """The segment and port lock files (fastrtps_*_el) that the processes of process group
-    `group` hold open: a participant holds its own open (and locked) while it lives. Told by
-    owner, not by what appeared meanwhile: other tests' nodes (make test runs two files at
-    once) make and remove segments of their own all the time."""
+def held_by(pid: int) -> set[str]:
+    """The segment and port lock files (fastrtps_*_el) that process `pid` and its descendants
+    hold open: a participant holds its own open (and locked) while it lives. Told by owner,
+    not by what appeared meanwhile: other tests' nodes (make test runs two files at once) make
+    and remove segments of their own all the time."""
     held = set()
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
+    for member in {pid} | descendants(pid):
         try:
-            if int((proc / "stat").read_text().rsplit(")", 1)[1].split()[2]) != group:
-                continue
-            for fd in os.listdir(proc / "fd"):
-                target = os.readlink(proc / "fd" / fd)
-                name = target.removeprefix(f"{SHM_DIR}/")
-                if name != target and name.startswith("fastrtps_") and name.endswith("_el"):
-                    held.add(name)
+            targets = [os.readlink(f"/proc/{member}/fd/{fd}")
+                       for fd in os.listdir(f"/proc/{member}/fd")]  # fmt: skip
         except OSError:  # gone meanwhile, or a descriptor closed while read
             continue
+        names = [t.removeprefix(f"{SHM_DIR}/") for t in targets if t.startswith(f"{SHM_DIR}/")]
+        held |= {n for n in names if n.startswith("fastrtps_") and n.endswith("_el")}
     return held
 
 
-def wait_for_held(group: int, timeout: float = 30.0) -> set[str]:
+def wait_for_held(pid: int, timeout: float = 30.0) -> set[str]:
     deadline = time.monotonic() + timeout
-    while not held_by(group) and time.monotonic() < deadline:
+    while not held_by(pid) and time.monotonic() < deadline:
         time.sleep(0.2)
-    return held_by(group)
+    return held_by(pid)
 
 
 @pytest.mark.graph
