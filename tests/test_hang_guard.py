@@ -198,6 +198,32 @@ def test_after_it():
     assert "2 passed, 1 error" in out  # it passes once continued, then errs as hung
 
 
+def test_a_hung_test_fails_though_it_ends_while_the_report_is_gathered(tmp_path):
+    """The report continues a stopped pytest (gdb's detach) and then takes a second or more for
+    the child's backtrace: the hung test ends meanwhile, and must fail all the same, not the
+    test after it (the mark used to be written after the report)."""
+    run = inner_pytest(
+        tmp_path,
+        """
+import os
+import signal
+import subprocess
+
+def test_stops_itself_beside_a_child():
+    subprocess.Popen(["sleep", "983"])  # the busiest below pytest: its backtrace comes last
+    os.kill(os.getpid(), signal.SIGSTOP)
+
+def test_after_it():
+    pass
+""",
+        grace="30",
+    )
+    out = run.stdout + run.stderr
+    assert run.returncode == 1, out
+    assert "2 passed, 1 error" in out, out
+    assert "ERROR at teardown of test_stops_itself_beside_a_child" in out, out
+
+
 def test_a_path_is_read_from_the_process_memory_or_the_report_says_why_not():
     """describe() names the path a blocked syscall was given by reading the caller's memory;
     an address it cannot read gives the reason in its place, never an exception in the report."""
