@@ -7,14 +7,17 @@ console refuses requests without its token (pages, static files, the WebSocket) 
 with it; it refuses a WebSocket from another site's page, answers malformed and oversize
 messages with an error naming the field and stays up, serves no path outside its named files,
 takes a gamepad's raw values (deadman, stick, episode buttons), and stops a page that falls
-silent.
+silent. A console node stopped for 1.5 s while a key is held stops the robot, which moves again
+only after the key is released and pressed again.
 """
 
 import asyncio
 import http.client
 import json
+import os
 import re
 import shutil
+import signal
 import tempfile
 import threading
 import time
@@ -44,6 +47,10 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 SIM = {"lockstep": False, "image_width": 32, "image_height": 32, "control_rate_hz": 10.0,
        "horizon": 100000}  # fmt: skip
 TOKEN = "test-token-0123456789"
+# The console's and the console source's timeouts in the driving test (defaults 0.5 s): longer,
+# so that a test machine's stall of the browser or the console stops nothing but the stall
+# the test makes on purpose (after one, the robot waits for a new press).
+TIMEOUT = 1.0
 URL = re.compile(r"listening on (http://\S+)")
 
 
@@ -129,8 +136,20 @@ def test_the_page_drives_the_robot_and_every_release_stops_it(tmp_path, domain, 
     nodes = [
         NodeProcess("hsr_sim", "sim", SIM, domain=domain, log_dir=logs),
         NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain, log_dir=logs),
-        NodeProcess("dart_teleop", "teleop", {"source": "console"}, domain=domain, log_dir=logs),
-        NodeProcess("dart_teleop", "console", {"port": 0}, domain=domain, log_dir=logs),
+        NodeProcess(
+            "dart_teleop",
+            "teleop",
+            {"source": "console", "console_timeout": TIMEOUT},
+            domain=domain,
+            log_dir=logs,
+        ),
+        NodeProcess(
+            "dart_teleop",
+            "console",
+            {"port": 0, "stale_timeout": TIMEOUT},
+            domain=domain,
+            log_dir=logs,
+        ),
     ]
     probe = ConsoleProbe(ros_context)
     try:
@@ -193,6 +212,30 @@ def test_the_page_drives_the_robot_and_every_release_stops_it(tmp_path, domain, 
         assert not any(a.any() for _, a in probe.executed[zero:])
         page.keyboard.up("i")
 
+        # A console starved of CPU (stopped here for 1.5 s) while 'i' is held: the teleop's hold
+        # runs out (zero). What the console reads and sends once it runs again was sent before
+        # or during its stop, so it moves nothing, though the key is still down, until the key
+        # is released and pressed again (HumanSource.LATCH; OperatorInput's latch on a page
+        # found silent). Read late, the same messages would undo a key-up made meanwhile.
+        mark = len(probe.executed)
+        page.keyboard.down("i")
+        first = probe.wait_command(probe.executed, True, mark, 10, "moving before the stall")
+        os.killpg(nodes[-1].pid, signal.SIGSTOP)
+        try:
+            probe.spin_for(TIMEOUT + 0.5)  # past console_timeout and stale_timeout
+        finally:
+            os.killpg(nodes[-1].pid, signal.SIGCONT)
+        zero = probe.wait_command(probe.executed, False, first, 10, "a zero after the stall")
+        probe.spin_for(1.0)  # the console runs again; the page still holds 'i'
+        assert not any(a.any() for _, a in probe.executed[zero:]), probe.executed[zero:]
+        page.keyboard.up("i")
+        probe.spin_for(0.2)
+        mark = len(probe.executed)
+        page.keyboard.down("i")
+        first = probe.wait_command(probe.executed, True, mark, 10, "moving after a new press")
+        page.keyboard.up("i")
+        probe.wait_command(probe.executed, False, first, 10, "a zero after its key-up")
+
         # Closing the page while a key is held stops the robot.
         mark = len(probe.executed)
         page.keyboard.down("i")
@@ -245,6 +288,9 @@ async def _socket_checks(base: str, origin: str) -> dict:
                                       headers={"Origin": origin}) as ws:  # fmt: skip
             hello = await ws.receive_json(timeout=10)
             out["hello"] = hello["type"]
+            # What the page sends on open: the keys it holds (none). Keys already held in a
+            # page's first message move nothing until pressed again (OperatorInput).
+            await ws.send_str(json.dumps({"type": "keys", "held": []}))
 
             async def reply_to(data, binary=False):
                 await (ws.send_bytes(data) if binary else ws.send_str(data))
@@ -278,7 +324,9 @@ async def _socket_checks(base: str, origin: str) -> dict:
             out["listeners"] = (await asyncio.wait_for(ready, 30))["listeners"]
             # Still connected and served. A gamepad (standard layout, raw Gamepad API values):
             # LB held and the left stick up is forward at half speed; B (button 1) discards.
+            # First the pad at rest (its first message may not move: it was not seen pressed).
             pad = {"type": "gamepad", "axes": [0, -1, 0, 0], "buttons": [0, 0, 0, 0, 1]}
+            await ws.send_str(json.dumps({"type": "gamepad", "axes": [0] * 4, "buttons": [0] * 5}))
             await ws.send_str(json.dumps(pad))
             await asyncio.sleep(0.15)
             await ws.send_str(json.dumps({**pad, "buttons": [0, 1, 0, 0, 0]}))

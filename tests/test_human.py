@@ -38,6 +38,37 @@ def test_a_held_command_lasts_its_hold_then_is_zero():
     assert held.current()[0] == 0.1
 
 
+def test_a_latching_held_command_waits_for_a_zero_after_a_hold_ran_out():
+    """The console's and joy's rule: what comes after a silence may be old (a driver's queue
+    read late), so a moving command then moves nothing until the device asks for zero."""
+    clock = FakeClock()
+    held = HeldCommand(clock=clock, latch=True)
+    held.set([0.1, 0.0, 0.0], hold=0.5, input="console: vx +0.10")
+    clock.now = 0.3
+    held.set([0.1, 0.0, 0.0], hold=0.5, input="console: vx +0.10")  # refreshed in time
+    clock.now = 0.79
+    assert held.current()[0] == 0.1
+    clock.now = 0.8
+    assert not held.current().any()
+    assert held.input == "console: vx +0.10: timed out, stopped; moves again after a release"
+    assert held.set([0.1, 0.0, 0.0], hold=0.5, input="console: vx +0.10").tolist() == [0, 0, 0]
+    assert not held.current().any() and held.latched
+    assert held.input.endswith("moves again after a release")
+    held.set([0.0, 0.0, 0.0], hold=0.5, input="console: released")
+    assert held.input == "console: released" and not held.latched
+    assert held.set([0.0, 0.1, 0.0], hold=0.5).tolist() == [0.0, 0.1, 0.0]
+    clock.now = 2.0  # ran out again; a stop (a release) unlatches too
+    assert not held.current().any() and held.latched
+    held.stop("deadman released")
+    assert held.set([0.1, 0.0, 0.0], hold=0.5)[0] == 0.1
+    # Without the latch (the terminal keyboard: its release is the timeout) it moves at once.
+    plain = HeldCommand(clock=clock)
+    plain.set([0.1, 0.0, 0.0], hold=0.5)
+    clock.now = 3.0
+    assert not plain.current().any() and not plain.latched
+    assert plain.set([0.1, 0.0, 0.0], hold=0.5)[0] == 0.1
+
+
 def test_a_held_command_says_how_long_it_has_left():
     clock = FakeClock()
     held = HeldCommand(clock=clock)

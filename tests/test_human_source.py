@@ -70,3 +70,57 @@ def test_a_hold_running_out_sends_zero_at_once_and_disarms(source):
     source.stop("released")
     assert spin_until(source, lambda: source.sent_labels[-1] == [0.0, 0.0, 0.0])
     assert not source.expiry_armed and np.isinf(source.held.time_left())
+
+
+def test_the_console_source_after_a_silence_moves_only_after_a_zero(ros_context):
+    """The console's commands stop coming (its process starved), the hold runs out: zero. Its
+    queue, read late, still holds the key: no motion until the console sends a zero."""
+    from geometry_msgs.msg import TwistStamped
+    from rclpy.parameter import Parameter
+
+    from dart_teleop.console.source import ConsoleSource
+
+    node = KeyNode(ros_context)
+    node.declare_parameter("console_timeout", 0.3)
+    node.set_parameters([Parameter("console_timeout", value=0.3)])
+    sent = []
+    source = ConsoleSource(node, lambda stamp, action: sent.append(action.tolist()))
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    try:
+        info = CameraInfo()
+        info.header.stamp.sec = 1
+        source._observation_callback(info)
+
+        def console(vx):
+            msg = TwistStamped()
+            msg.twist.linear.x = vx
+            source._command(msg)
+
+        def settle(done, limit=100):
+            for _ in range(limit):
+                if done():
+                    return True
+                executor.spin_once(timeout_sec=0.02)
+            return done()
+
+        console(0.2)
+        assert settle(lambda: sent[-1] == [0.2, 0.0, 0.0])
+        assert settle(lambda: sent[-1] == [0.0, 0.0, 0.0])  # silent for 0.3 s
+        assert source.input == "console: vx +0.20: timed out, stopped; moves again after a release"
+        count = len(sent)
+        for _ in range(3):  # the late queue: the key still held
+            console(0.2)
+            executor.spin_once(timeout_sec=0.02)
+        info.header.stamp.sec = 2
+        source._observation_callback(info)  # a new frame's label: still zero
+        assert sent[count:] == [[0.0, 0.0, 0.0]], sent[count:]
+        assert source.input.endswith("moves again after a release")
+        console(0.0)  # the release
+        assert source.input == "console: released"
+        console(0.2)  # a new press
+        assert settle(lambda: sent[-1] == [0.2, 0.0, 0.0])
+        source.stop("end")
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()

@@ -376,10 +376,20 @@ def test_deadman_release_stops_the_robot(probe):
 
 @pytest.mark.graph
 def test_joy_stopping_stops_the_robot_after_the_timeout(probe):
-    probe.moving([0.0, 0.0, -0.1], xbox_joy(rx=-1.0, pressed=(LB,)), "turning")
+    turning = xbox_joy(rx=-1.0, pressed=(LB,))
+    probe.moving([0.0, 0.0, -0.1], turning, "turning")
     probe.wait(lambda: probe.label_is([0, 0, 0]), 10, "a zero label once Joy stops")
     probe.wait(lambda: probe.executed_is([0, 0, 0]), 5, "a zero executed command")
     probe.wait(lambda: "timed out" in probe.status.input, 5, "the status to say timed out")
+    # Joys again, the deadman still held (a stalled driver's queue, read late): nothing moves
+    # until the deadman is released.
+    probe.wait(lambda: probe.status.input.endswith("moves again after a release"), 5,
+               "the status to say what restarts it")  # fmt: skip
+    count = len(probe.labels)
+    probe.drive(turning, lambda: len(probe.labels) >= count + 3, "labels after the timeout")
+    assert not np.any(probe.labels[count:]), "Joys after a timeout must not move the robot"
+    probe.release()
+    probe.moving([0.0, 0.0, -0.1], turning, "turning after the release")
 
 
 @pytest.mark.graph

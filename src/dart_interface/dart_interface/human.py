@@ -16,7 +16,12 @@ into labels on the contract's terms:
 - zero once a command's `hold` runs out (no key for a timeout, a stale Joy): a steady-clock
   timer is set to the hold's end and cancelled while nothing can run out (the 100 Hz poll
   it replaced kept an idle teleop with the simulated human at 17% of a core; now 1.6%, as
-  with the algorithmic source, 1.4%); zero while paused; zero on close.
+  with the algorithmic source, 1.4%); zero while paused; zero on close;
+- a source whose device says its releases (`LATCH = True`: the console and joy; not the
+  terminal keyboard, whose only release is the timeout) treats a hold that runs out as a lost
+  link: after it, moving commands are refused until the device asks for zero (a release, the
+  stick centred). What reaches the teleop after a silence may have been sent before it (a
+  starved driver's or browser's queue, read late): the robot does not start again on it.
 
 `HeldCommand` is the ROS-free core (a clock is injected for tests).
 """
@@ -44,16 +49,19 @@ EXPIRY_SLACK_NS = 1_000_000  # the expiry timer fires this late, so that the hol
 class HeldCommand:
     """The operator's command as of now: the latest one set, zero once its hold runs out."""
 
-    def __init__(self, limits=None, clock=time.monotonic):
+    def __init__(self, limits=None, clock=time.monotonic, *, latch: bool = False):
         self.limits = action_limits() if limits is None else np.asarray(limits, dtype=float)
         self.clock = clock
+        self.latch = latch  # a hold that ran out refuses moving commands until a zero one
+        self.latched = False
         self._lock = threading.Lock()
         self._action = np.zeros(len(self.limits))
         self._expires = math.inf
         self.input = "no input yet"
 
     def set(self, action, *, hold: float = math.inf, input: str = "") -> np.ndarray:
-        """Hold `action` (clipped to the limits) for `hold` seconds; the clipped action.
+        """Hold `action` (clipped to the limits) for `hold` seconds; the clipped action (zero
+        while latched: a moving command after a hold ran out, before any zero one).
 
         ValueError, naming the field, for a wrong size or a non-finite value: the held command
         stays as it was."""
@@ -65,6 +73,9 @@ class HeldCommand:
             raise ValueError(f"command must be finite; got {action.tolist()}")
         action = np.clip(action, -self.limits, self.limits)
         with self._lock:
+            if self.latched and action.any():
+                return np.zeros(len(self.limits))  # self.input still says why
+            self.latched = False
             self._action, self._expires = action, self.clock() + hold
             self.input = input or ("moving" if action.any() else "stopped")
         return action
@@ -73,6 +84,7 @@ class HeldCommand:
         with self._lock:
             self._action, self._expires = np.zeros(len(self.limits)), math.inf
             self.input = reason
+            self.latched = False
 
     def time_left(self) -> float:
         """Seconds until the held command runs out (0 if it has); inf while none can."""
@@ -87,6 +99,9 @@ class HeldCommand:
             if self.clock() >= self._expires:
                 if self._action.any():
                     self.input = f"{self.input}: timed out, stopped"
+                    if self.latch:
+                        self.latched = True
+                        self.input += "; moves again after a release"
                 self._action, self._expires = np.zeros(len(self.limits)), math.inf
             return self._action.copy()
 
@@ -101,10 +116,11 @@ class HumanSource:
 
     PARAMS: tuple[ParamSpec, ...] = ()
     KEY_HELP = ""  # what the operator presses, printed by the teleop and the session command
+    LATCH = False  # whether a hold that ran out waits for a zero command (see the module doc)
 
     def __init__(self, node: Node, publish):
         self.node, self._publish = node, publish
-        self.held = HeldCommand()
+        self.held = HeldCommand(latch=self.LATCH)
         self.stamp = None  # the latest observation's stamp
         self._stamp_key = None
         self.sent = None  # the latest label published

@@ -18,6 +18,8 @@ Stops, each a zero label at once on dart/supervisor/cmd_vel (dart_interface.huma
 - Joy messages stop coming: each Joy holds its command for `joy_timeout` seconds (0.5 s
   default: ten periods of a stock driver's 20 Hz autorepeat, joy_linux's and joy's default,
   so a driver that repeats never times out and a dead one stops the robot within 0.5 s);
+  Joys after such a silence move nothing until one asks for zero (deadman released or sticks
+  centred): a stalled driver's queued Joys, read late, must not start the robot again;
 - device lost: the reader node publishes one all-zero Joy at once (a released deadman);
 - a malformed Joy (a non-finite axis, fewer axes or buttons than the mapping reads): an error
   log naming the field, and zero.
@@ -201,6 +203,8 @@ def _spec(field_name: str) -> ParamSpec:
 
 class JoySource(HumanSource):
     """sensor_msgs/Joy on `joy` -> held commands and episode keys; see the module doc."""
+
+    LATCH = True  # a driver says its releases: a hold running out is a driver gone quiet
 
     PARAMS = (
         *(_spec(f.name) for f in fields(JoyMapping)),

@@ -16,9 +16,13 @@ the gamepad through a JoyMapping of the W3C standard layout (deadman LB, turbo R
 vx/vy, right stick wz; A next, B discard, start pause, back quit), its axes negated to joy's
 sign (stick left/up = +1). The command goes out on dart/console/cmd on every change and at
 20 Hz while non-zero; zero at once on key-up, blur, a closed page, or a page silent for
-`stale_timeout`. Episode keys (buttons, n/d/p, gamepad buttons) go to dart/operator/key, which
-the teleop carries out whatever its source. With several pages open, the one that started
-moving last drives.
+`stale_timeout`. Motion starts only from a press the node saw: keys a page already holds in its
+first message (a reconnect with a key still down), or held when it fell silent, move nothing
+until released and pressed again; a gamepad asking for motion then, until it asks for zero. (A
+console starved of CPU finds a page silent whose messages wait in its socket: read late, the
+ones sent before a key-up would move the robot again after the stop.) Episode keys (buttons,
+n/d/p, gamepad buttons) go to dart/operator/key, which the teleop carries out whatever its
+source. With several pages open, the one that started moving last drives.
 
   sub  hsr/head_camera/image_raw, hsr/episode, dart/supervisor/cmd_vel, hsr/cmd_vel, dart/sigma,
        dart/{recorder,teleop,injector,trainer}/status
@@ -112,6 +116,10 @@ class _Page:
         self.pad_buttons: list[float] | None = None  # None until the first gamepad message
         self.seen = now  # its latest message
         self.moving_since = math.inf  # when its command last became non-zero
+        self.keys_seen = False  # whether a keys message came yet
+        self.blocked: set[str] = set()  # movement keys that must be released before they move
+        self.pad_blocked = False  # the gamepad must ask for zero before it moves
+        self.blocked_why = ""  # "when the page connected" or "through a silence of the page"
 
 
 class OperatorInput:
@@ -154,6 +162,12 @@ class OperatorInput:
                 state.moving_since = self.clock()
 
     def _keys_message(self, state: _Page, held: list[str]) -> None:
+        if not state.keys_seen:  # the page's first: what it holds already was not pressed here
+            state.keys_seen = True
+            state.held = list(held)
+            self._block(state, "when the page connected", pad=False)
+            return
+        state.blocked &= set(held)  # a blocked key released is a key like any other again
         for key in held:
             if key in state.held:
                 continue  # held already: only a new press counts
@@ -183,21 +197,46 @@ class OperatorInput:
                 if 0 <= index < len(pressed) and pressed[index] and not (
                         index < len(state.pad_buttons) and state.pad_buttons[index]):  # fmt: skip
                     self._keys.append(key)
+        first = state.pad_buttons is None
         state.pad_buttons = pressed
         state.pad_action, state.pad_why = self._gamepad.action(ros_axes, pressed)
+        if first and state.pad_action.any():
+            state.pad_blocked, state.blocked_why = True, "when the page connected"
+        if state.pad_blocked:
+            if state.pad_action.any():
+                state.pad_action = np.zeros(3)
+                state.pad_why = f"asked to move {state.blocked_why}: centre it or let go first"
+            else:
+                state.pad_blocked = False
+
+    @staticmethod
+    def _block(state: _Page, why: str, *, pad: bool = True) -> None:
+        """Latch what `state` asks for now: its held movement keys move nothing until released
+        (and pressed again), nor its gamepad until it asks for zero."""
+        state.blocked = {key for key in state.held if key in MOVE_BINDINGS}
+        if pad and state.pad_action.any():
+            state.pad_blocked, state.pad_action = True, np.zeros(3)
+            state.pad_why = f"asked to move {why}: centre it or let go first"
+        if state.blocked or state.pad_blocked:
+            state.blocked_why = why
 
     def _key_action(self, state: _Page) -> tuple[np.ndarray | None, str]:
+        why = ""
         for key in reversed(state.held):  # the latest pressed movement key drives
-            if key in MOVE_BINDINGS:
+            if key in state.blocked:
+                why = why or f"{key!r} held {state.blocked_why}: release it and press again"
+            elif key in MOVE_BINDINGS:
                 return self.speeds.action(key), f"{key!r} held"
-        return None, ""
+        return None, why
 
     def _page_action(self, state: _Page) -> np.ndarray:
         action, _ = self._key_action(state)
         return action if action is not None else state.pad_action
 
     def command(self) -> tuple[np.ndarray, str]:
-        """The command in force now and what it comes from."""
+        """The command in force now and what it comes from. A page found silent here is
+        stopped, and what it held is latched (`_block`): its queued messages, read late,
+        say what the operator held before the silence, not now."""
         with self._lock:
             now = self.clock()
             if not self._pages:
@@ -207,11 +246,13 @@ class OperatorInput:
                 if now - state.seen > self.stale_timeout:
                     if self._page_action(state).any() or state.held:
                         text = f"page silent for {self.stale_timeout:g} s: stopped"
+                        self._block(state, "through a silence of the page")
                     continue
                 action, why = self._key_action(state)
                 if action is None:
                     action = state.pad_action
-                    why = f"gamepad {state.pad_why}" if state.pad_buttons is not None else ""
+                    if state.pad_buttons is not None and (action.any() or not why):
+                        why = f"gamepad {state.pad_why}"
                 if action.any() and (best is None or state.moving_since > best[2]):
                     best = (action, why, state.moving_since)
                 elif best is None and why:

@@ -8,7 +8,8 @@ and gamepad into a command and publishes it on every change and at 20 Hz while n
 non-zero message is held for `console_timeout` seconds; an all-zero one stops at once (key-up,
 tab blur, a closed page or a silent one: the console node sends that zero). A console node
 that dies or loses its connection sends nothing more, so the hold runs out and the robot stops
-within `console_timeout`. Episode keys from the page travel on dart/operator/key, which the
+within `console_timeout`; what it sends after such a silence moves nothing until it has sent a
+zero (HumanSource.LATCH). Episode keys from the page travel on dart/operator/key, which the
 teleop reads whatever its source.
 
 This module must not import the web stack: the teleop process loads it.
@@ -27,6 +28,8 @@ __all__ = ["ConsoleSource"]
 
 class ConsoleSource(HumanSource):
     """dart/console/cmd -> held commands; see the module doc."""
+
+    LATCH = True  # the console sends its releases: a hold running out is a console gone quiet
 
     PARAMS = (
         ParamSpec("console_timeout", 0.5, "console: seconds each console command is held "
