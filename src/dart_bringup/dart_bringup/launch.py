@@ -52,9 +52,18 @@ LOCK_DIR = Path(tempfile.gettempdir()) / "dart_teleop-ros-domains"
 DOMAIN_IDS = range(1, 101)  # valid with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 
 
+_HELD: dict[int, int] = {}  # domain -> the descriptor of its lock, while free_domain holds it
+
+
 @contextlib.contextmanager
 def free_domain():
-    """Hold a ROS_DOMAIN_ID no other user of this module holds; set it in this process too."""
+    """Hold a ROS_DOMAIN_ID no other user of this module holds; set it in this process too.
+
+    The lock is an flock on LOCK_DIR/<domain>.lock. Every process started on the domain from
+    this process (`Process`) inherits the lock's descriptor, and an flock lasts while any
+    descriptor of it is open: the domain stays taken until its last node has exited, also when
+    the holder dies first (SIGKILLed, its nodes still shutting down on their death signal), so
+    another run never starts a graph among a dying one's nodes."""
     LOCK_DIR.mkdir(exist_ok=True)
     ids = list(DOMAIN_IDS)
     random.shuffle(ids)
@@ -67,9 +76,11 @@ def free_domain():
             continue
         saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
         os.environ.update(graph_env(domain))
+        _HELD[domain] = handle.fileno()
         try:
             yield domain
         finally:
+            _HELD.pop(domain, None)
             for key, value in saved.items():
                 if value is None:
                     os.environ.pop(key, None)
@@ -192,6 +203,7 @@ class Process:
                 env=env,
                 start_new_session=True,
                 preexec_fn=_die_with(os.getpid()),
+                pass_fds=(_HELD[domain],) if domain in _HELD else (),  # free_domain says why
             )
         self.pid = self.process.pid
 
