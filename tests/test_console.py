@@ -184,13 +184,17 @@ def test_the_page_drives_the_robot_and_every_release_stops_it(tmp_path, domain, 
         assert all(a[0] > 0 for _, a in probe.executed[first:]), probe.executed[first:]
         moved = np.hypot(*(probe.base[:2] - start[:2]))
         assert moved > 0.05, (start, probe.base)
-        assert probe.teleop.input.startswith("console: vx +0.20"), probe.teleop
+        # The teleop's status says what it does (checked every 0.2 s on its executor: on a loaded
+        # machine that can come later than the commands themselves).
+        probe.wait(lambda: probe.teleop.input.startswith("console: vx +0.20"), 10,
+                   "the teleop's status to say 'console: vx +0.20'")  # fmt: skip
         mark = len(probe.executed)
         page.keyboard.up("i")
         zero = probe.wait_command(probe.executed, False, mark, 10, "a zero after key-up")
         probe.spin_for(0.7)
         assert not any(a.any() for _, a in probe.executed[zero:]), probe.executed[zero:]
-        assert probe.teleop.input == "console: released", probe.teleop
+        probe.wait(lambda: probe.teleop.input == "console: released", 10,
+                   "the teleop's status to say 'console: released'")  # fmt: skip
 
         # Shift+J strafes left (holonomic): the one table, in Python.
         mark = len(probe.executed)
