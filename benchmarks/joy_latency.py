@@ -191,6 +191,7 @@ def main(argv=None) -> int:
                 times["deadman"].append(probe.wait_stop(probe.publish_joy(RELEASED_JOY)))
                 last = probe.drive_joy()
                 times["stale"].append(probe.wait_stop(last))
+                probe.publish_joy(RELEASED_JOY)  # after a timeout the robot waits for a release
             probe.publish_joy(RELEASED_JOY)
             joy = NodeProcess("dart_teleop", "joy", {"device": str(fifo)}, domain=domain,
                               log_dir=logs)  # fmt: skip
