@@ -265,7 +265,12 @@ function render(s) {
   $("paused").classList.toggle("hidden", !(t && t.paused));
   const c = s.console;
   if (!held.size) $("input").textContent = `${c.input}; speeds ${c.speeds[0].toFixed(2)} m/s, ${c.speeds[1].toFixed(2)} rad/s`;
-  else $("input").textContent = `${[...held.values()].join(" ")} held -> ${c.command.map((v) => v.toFixed(2)).join(" ")}`;
+  else {
+    // Held keys that move nothing say why (e.g. held through a silence: press again).
+    const moving = c.command.some((v) => v !== 0);
+    $("input").textContent = `${[...held.values()].join(" ")} held -> ` +
+      (moving ? c.command.map((v) => v.toFixed(2)).join(" ") : `stopped (${c.input})`);
+  }
   $("trainer").textContent = s.trainer ? `round ${s.trainer.round}: ${s.trainer.state}` : "-";
   if (s.camera) $("camera-info").textContent = `${s.camera.width}x${s.camera.height}, ${s.camera.rate.toFixed(1)} Hz from the sim`;
 }
