@@ -19,7 +19,8 @@ Stops, each a zero label at once on dart/supervisor/cmd_vel (dart_interface.huma
   default: ten periods of a stock driver's 20 Hz autorepeat, joy_linux's and joy's default,
   so a driver that repeats never times out and a dead one stops the robot within 0.5 s);
   Joys after such a silence move nothing until one asks for zero (deadman released or sticks
-  centred): a stalled driver's queued Joys, read late, must not start the robot again;
+  centred): a stalled driver's queued Joys, read late, must not start the robot again (a
+  driver without autorepeat times out under a stick held still: keep autorepeat on);
 - device lost: the reader node publishes one all-zero Joy at once (a released deadman);
 - a malformed Joy (a non-finite axis, fewer axes or buttons than the mapping reads): an error
   log naming the field, and zero.
