@@ -232,10 +232,10 @@ def test_the_page_drives_the_robot_and_every_release_stops_it(tmp_path, domain, 
         zero = probe.wait_command(probe.executed, False, first, 10, "a zero after the stall")
         probe.spin_for(1.0)  # the console runs again; the page still holds 'i'
         assert not any(a.any() for _, a in probe.executed[zero:]), probe.executed[zero:]
-        # The page says why: the console's latch, or the teleop's (whichever caught the stall).
+        # The operator's line says why: the console's latch, or the teleop's (whichever caught
+        # the stall).
         page.wait_for_function(
-            "document.getElementById('input').textContent.includes('press again')"
-            " || document.getElementById('teleop').textContent.includes('after a release')",
+            "/press again|after a release/.test(document.getElementById('input').textContent)",
             timeout=10000,
         )
         page.keyboard.up("i")

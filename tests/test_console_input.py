@@ -75,6 +75,21 @@ def test_heartbeats_read_after_a_silence_do_not_move_again(console):
     np.testing.assert_allclose(operator.command()[0], FORWARD)
 
 
+def test_a_silence_seen_only_when_the_backlog_is_read_latches_too(console):
+    """The web thread reads the late heartbeat before the node's timer looks: the gap since
+    the page's previous message is a silence all the same."""
+    operator, clock = console
+    keys(operator, "i")
+    np.testing.assert_allclose(operator.command()[0], FORWARD)
+    clock.now += STALE + 0.1  # no command() in the gap
+    keys(operator, "i")
+    action, why = operator.command()
+    assert not action.any() and "through a silence of the page" in why, why
+    keys(operator)
+    keys(operator, "i")
+    np.testing.assert_allclose(operator.command()[0], FORWARD)
+
+
 def test_a_key_held_through_a_silence_and_another_pressed_after_it(console):
     operator, clock = console
     keys(operator, "i")

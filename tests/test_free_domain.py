@@ -6,6 +6,7 @@ teleop were still on the domain, shutting down on their death signal.)"""
 import contextlib
 import fcntl
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -50,14 +51,17 @@ def test_a_domain_stays_taken_while_a_dead_holders_node_lives(tmp_path):
         "import time\n"
         "from dart_bringup.launch import Process, free_domain\n"
         "with free_domain() as domain:\n"
-        "    node = Process(['sh', '-c', 'trap \"\" TERM; sleep 60'], name='node', domain=domain,\n"
-        f"                   log_dir={str(tmp_path)!r})\n"
+        "    node = Process(['sh', '-c', 'trap \"\" TERM; echo ready; exec sleep 60'],\n"
+        f"                   name='node', domain=domain, log_dir={str(tmp_path)!r})\n"
+        "    assert node.wait_for_log('ready', 30), node.log()  # its trap is set\n"
         "    print(domain, node.pid, flush=True)\n"
         "    time.sleep(60)\n"
     )
     holder = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     node = None
     try:
+        ready = select.select([holder.stdout], [], [], 60)[0]
+        assert ready, "the holder did not start its node in 60 s"
         domain, node = map(int, holder.stdout.readline().split())
         holder.kill()
         holder.wait(10)

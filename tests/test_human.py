@@ -57,14 +57,20 @@ def test_a_latching_held_command_waits_for_a_zero_after_a_hold_ran_out():
     held.set([0.0, 0.0, 0.0], hold=0.5, input="console: released")
     assert held.input == "console: released" and not held.latched
     assert held.set([0.0, 0.1, 0.0], hold=0.5).tolist() == [0.0, 0.1, 0.0]
-    clock.now = 2.0  # ran out again; a stop (a release) unlatches too
+    clock.now = 2.0  # ran out again; a stop that is no release (a refused command) keeps it
     assert not held.current().any() and held.latched
-    held.stop("deadman released")
+    held.stop("malformed Joy", release=False)
+    assert held.latched and not held.set([0.1, 0.0, 0.0], hold=0.5).any()
+    held.stop("deadman released")  # a release unlatches
     assert held.set([0.1, 0.0, 0.0], hold=0.5)[0] == 0.1
+    # Ran out, and the next moving command comes before anything read the held command: the
+    # expiry is seen there too (a source setting commands from its own thread).
+    clock.now = 3.0
+    assert not held.set([0.1, 0.0, 0.0], hold=0.5).any() and held.latched
     # Without the latch (the terminal keyboard: its release is the timeout) it moves at once.
     plain = HeldCommand(clock=clock)
     plain.set([0.1, 0.0, 0.0], hold=0.5)
-    clock.now = 3.0
+    clock.now = 4.0
     assert not plain.current().any() and not plain.latched
     assert plain.set([0.1, 0.0, 0.0], hold=0.5)[0] == 0.1
 

@@ -63,7 +63,11 @@ def free_domain():
     this process (`Process`) inherits the lock's descriptor, and an flock lasts while any
     descriptor of it is open: the domain stays taken until its last node has exited, also when
     the holder dies first (SIGKILLed, its nodes still shutting down on their death signal), so
-    another run never starts a graph among a dying one's nodes."""
+    another run never starts a graph among a dying one's nodes. The node holds it because the
+    project's `ros2 run` (launch_scripts' stand-in) execs the node; ros2cli's `ros2 run` starts
+    it as a child with inherited descriptors closed, and there only the wrapper holds the lock,
+    as only the wrapper gets the death signal. A node that never exits keeps its domain taken
+    (one of DOMAIN_IDS' 100)."""
     LOCK_DIR.mkdir(exist_ok=True)
     ids = list(DOMAIN_IDS)
     random.shuffle(ids)

@@ -18,7 +18,8 @@ into labels on the contract's terms:
   it replaced kept an idle teleop with the simulated human at 17% of a core; now 1.6%, as
   with the algorithmic source, 1.4%); zero while paused; zero on close;
 - a source whose device says its releases (`LATCH = True`: the console and joy; not the
-  terminal keyboard, whose only release is the timeout) treats a hold that runs out as a lost
+  terminal keyboard, whose release in a plain terminal is the timeout, and which holds
+  without one where the terminal reports key-up) treats a hold that runs out as a lost
   link: after it, moving commands are refused until the device asks for zero (a release, the
   stick centred). What reaches the teleop after a silence may have been sent before it (a
   starved driver's or browser's queue, read late): the robot does not start again on it.
@@ -73,6 +74,7 @@ class HeldCommand:
             raise ValueError(f"command must be finite; got {action.tolist()}")
         action = np.clip(action, -self.limits, self.limits)
         with self._lock:
+            self._expire()  # a hold that ran out latches here too, not only when next read
             if self.latched and action.any():
                 return np.zeros(len(self.limits))  # self.input still says why
             self.latched = False
@@ -80,11 +82,15 @@ class HeldCommand:
             self.input = input or ("moving" if action.any() else "stopped")
         return action
 
-    def stop(self, reason: str = "stopped") -> None:
+    def stop(self, reason: str = "stopped", *, release: bool = True) -> None:
+        """Zero now. `release`: the device let go (a key-up, the deadman), which ends a latch;
+        False for a stop that is not one (a refused or malformed command)."""
         with self._lock:
+            self._expire()
             self._action, self._expires = np.zeros(len(self.limits)), math.inf
             self.input = reason
-            self.latched = False
+            if release:
+                self.latched = False
 
     def time_left(self) -> float:
         """Seconds until the held command runs out (0 if it has); inf while none can."""
@@ -96,14 +102,19 @@ class HeldCommand:
     def current(self) -> np.ndarray:
         """The command in force now (a copy): zero once the hold ran out."""
         with self._lock:
-            if self.clock() >= self._expires:
-                if self._action.any():
-                    self.input = f"{self.input}: timed out, stopped"
-                    if self.latch:
-                        self.latched = True
-                        self.input += "; moves again after a release"
-                self._action, self._expires = np.zeros(len(self.limits)), math.inf
+            self._expire()
             return self._action.copy()
+
+    def _expire(self) -> None:
+        """Zero (and latch, with `latch`) a hold that has run out; under the lock."""
+        if self.clock() < self._expires:
+            return
+        if self._action.any():
+            self.input = f"{self.input}: timed out, stopped"
+            if self.latch:
+                self.latched = True
+                self.input += "; moves again after a release"
+        self._action, self._expires = np.zeros(len(self.limits)), math.inf
 
 
 class HumanSource:
@@ -141,11 +152,12 @@ class HumanSource:
         except ValueError as err:
             self.node.get_logger().error(f"operator command refused: {err}",
                                          throttle_duration_sec=1.0)  # fmt: skip
-            self.held.stop(f"refused: {err}")
+            self.held.stop(f"refused: {err}", release=False)
         self._wake.trigger()
 
-    def stop(self, reason: str = "stopped") -> None:
-        self.held.stop(reason)
+    def stop(self, reason: str = "stopped", *, release: bool = True) -> None:
+        """Zero at once; `release=False` for a stop that is no release (HeldCommand.stop)."""
+        self.held.stop(reason, release=release)
         self._wake.trigger()
 
     def episode_key(self, key: str) -> None:

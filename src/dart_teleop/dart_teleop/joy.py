@@ -20,7 +20,8 @@ Stops, each a zero label at once on dart/supervisor/cmd_vel (dart_interface.huma
   so a driver that repeats never times out and a dead one stops the robot within 0.5 s);
   Joys after such a silence move nothing until one asks for zero (deadman released or sticks
   centred): a stalled driver's queued Joys, read late, must not start the robot again (a
-  driver without autorepeat times out under a stick held still: keep autorepeat on);
+  driver without autorepeat times out under a stick held still: keep autorepeat on, or
+  raise joy_timeout);
 - device lost: the reader node publishes one all-zero Joy at once (a released deadman);
 - a malformed Joy (a non-finite axis, fewer axes or buttons than the mapping reads): an error
   log naming the field, and zero.
@@ -239,11 +240,13 @@ Xbox controller (config/joy_xbox.yaml; other layouts: --params-file):
             self.node.get_logger().error(f"{names.JOY}: malformed Joy: {problem}; stopped",
                                          throttle_duration_sec=1.0)  # fmt: skip
             self._enabled = False
-            self.stop(f"malformed Joy: {problem}")
+            self.stop(f"malformed Joy: {problem}", release=False)  # no release: a latch stays
             return
         action, why = self.mapping.action(axes, buttons)
         if why == "deadman released":
-            if self._enabled:  # one stop on the release, not one per Joy
+            # One stop on the release, not one per Joy (and one that ends a latch left by a
+            # timeout that a malformed Joy followed).
+            if self._enabled or self.held.latched:
                 self.stop("deadman released")
             elif self.held.input == "no input yet":
                 self.held.input = "deadman released"

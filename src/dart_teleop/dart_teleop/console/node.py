@@ -150,7 +150,10 @@ class OperatorInput:
         """Apply one parsed page message; ProtocolError names what cannot be used."""
         with self._lock:
             state = self._pages.setdefault(page, _Page(self.clock()))
-            state.seen = self.clock()
+            now = self.clock()
+            if now - state.seen > self.stale_timeout:  # silent until now: read late, maybe
+                self._block(state, "through a silence of the page")
+            state.seen = now
             before = self._page_action(state).any()
             if msg["type"] == "keys":
                 self._keys_message(state, msg["held"])
@@ -244,7 +247,7 @@ class OperatorInput:
             best, text = None, "released"
             for state in self._pages.values():
                 if now - state.seen > self.stale_timeout:
-                    if self._page_action(state).any() or state.held:
+                    if self._page_action(state).any() or state.held or state.pad_blocked:
                         text = f"page silent for {self.stale_timeout:g} s: stopped"
                         self._block(state, "through a silence of the page")
                     continue

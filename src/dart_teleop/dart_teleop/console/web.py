@@ -18,6 +18,8 @@ Pages are sent with a content security policy and may not be framed.
 
 WebSocket protocol (text frames are JSON objects with a "type"):
   page -> node   {"type": "keys", "held": ["i", ...]}    on every change and every ~100 ms
+                 (the first one on open: keys it names move nothing until released and
+                 pressed again; nor do a first gamepad message's, until it asks for zero)
                  {"type": "gamepad", "axes": [...], "buttons": [...]}  raw Gamepad API values
                  ({"axes": [], "buttons": []}: no gamepad)
                  {"type": "episode", "key": "next" | "discard" | "pause" | "quit"}

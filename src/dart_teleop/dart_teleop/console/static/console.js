@@ -266,10 +266,13 @@ function render(s) {
   const c = s.console;
   if (!held.size) $("input").textContent = `${c.input}; speeds ${c.speeds[0].toFixed(2)} m/s, ${c.speeds[1].toFixed(2)} rad/s`;
   else {
-    // Held keys that move nothing say why (e.g. held through a silence: press again).
-    const moving = c.command.some((v) => v !== 0);
+    // Held keys that move nothing say why: the console's latch (held through a silence: press
+    // again) or the teleop's (its console hold ran out: it waits for a release).
+    const teleopLatched = t && t.input.includes("moves again after a release");
+    const moving = c.command.some((v) => v !== 0) && !teleopLatched;
     $("input").textContent = `${[...held.values()].join(" ")} held -> ` +
-      (moving ? c.command.map((v) => v.toFixed(2)).join(" ") : `stopped (${c.input})`);
+      (moving ? c.command.map((v) => v.toFixed(2)).join(" ")
+        : `stopped (${teleopLatched ? `teleop: ${t.input}` : c.input})`);
   }
   $("trainer").textContent = s.trainer ? `round ${s.trainer.round}: ${s.trainer.state}` : "-";
   if (s.camera) $("camera-info").textContent = `${s.camera.width}x${s.camera.height}, ${s.camera.rate.toFixed(1)} Hz from the sim`;
