@@ -311,7 +311,11 @@ def test_more_cameras_are_recorded_beside_the_head_camera(domain, ros_context, t
         probe.wait_recorder(topics=(names.IMAGE, names.EPISODE, "hsr/hand_camera/image_raw"))
         probe.reset()
         probe.feed_labels(drive, steps=6)
-        probe.spin_for(0.5)  # the last observation's relayed image reaches the recorder
+        # The last step's observation, and its relayed image, reach the recorder: on a loaded
+        # machine the sim can take longer than a fixed wait to publish it (a CI run's bag
+        # once had 6 head images of 7).
+        probe.wait_next_observation()
+        probe.spin_for(0.5)
     finally:
         probe.destroy()
         codes = [node.stop() for node in nodes]

@@ -298,6 +298,11 @@ class SimProbe(EpisodeProbe):
             self._answered = max(self.images)
             self._answer(publisher, self._answered)
 
+    def wait_next_observation(self, timeout: float = 30.0) -> None:
+        """Until the sim has published the observation that follows the last label answered
+        (the step's result), so that it is in flight to the other readers too."""
+        self.wait(self._unanswered, timeout, "the observation after the last label")
+
     @staticmethod
     def _answer(publisher, stamp) -> None:
         msg = TwistStamped()
