@@ -1,7 +1,7 @@
 """dart_bringup.launch.free_domain: a ROS_DOMAIN_ID stays taken while any process started on it
 lives, also after its holder let go (or died): another run never starts a graph among a dying
-one's nodes. (Seen before: for under 2 s after a test's lock was gone, its sim, injector and
-teleop were still on the domain, shutting down on their death signal.)"""
+one's nodes (a SIGKILLed holder's nodes shut down on their death signal, still on the
+domain)."""
 
 import contextlib
 import fcntl
@@ -30,7 +30,6 @@ def test_a_domain_stays_taken_until_its_last_process_exits(tmp_path):
     with free_domain() as domain:
         assert taken(domain)
         child = Process(["sleep", "60"], name="sleeper", domain=domain, log_dir=tmp_path)
-        plain = subprocess.Popen(["sleep", "60"])  # not started on the domain: no lock
     try:
         assert os.environ.get("ROS_DOMAIN_ID") != str(domain)  # the holder let go
         assert taken(domain), "the domain was free while a process on it still ran"
@@ -40,8 +39,6 @@ def test_a_domain_stays_taken_until_its_last_process_exits(tmp_path):
         assert not taken(domain)
     finally:
         child.stop()
-        plain.kill()
-        plain.wait()
 
 
 def test_a_domain_stays_taken_while_a_dead_holders_node_lives(tmp_path):

@@ -91,6 +91,9 @@ PARAMS = (
 COMMAND_PERIOD = 0.05  # s: the command is republished at 20 Hz while non-zero
 STATE_PERIOD = 0.1  # s between state messages to the pages
 TOKEN = re.compile(r"[A-Za-z0-9_-]{8,128}")
+# Why a page's keys or gamepad are latched (OperatorInput._block), as its text says it.
+CONNECTED = "when the page connected"
+SILENCE = "through a silence of the page"
 
 
 def standard_gamepad():
@@ -119,7 +122,7 @@ class _Page:
         self.keys_seen = False  # whether a keys message came yet
         self.blocked: set[str] = set()  # movement keys that must be released before they move
         self.pad_blocked = False  # the gamepad must ask for zero before it moves
-        self.blocked_why = ""  # "when the page connected" or "through a silence of the page"
+        self.blocked_why = ""  # CONNECTED or SILENCE
 
 
 class OperatorInput:
@@ -151,8 +154,7 @@ class OperatorInput:
         with self._lock:
             state = self._pages.setdefault(page, _Page(self.clock()))
             now = self.clock()
-            if now - state.seen > self.stale_timeout:  # silent until now: read late, maybe
-                self._block(state, "through a silence of the page")
+            self._silent(state, now)  # silent until now: this message may have waited
             state.seen = now
             before = self._page_action(state).any()
             if msg["type"] == "keys":
@@ -168,7 +170,7 @@ class OperatorInput:
         if not state.keys_seen:  # the page's first: what it holds already was not pressed here
             state.keys_seen = True
             state.held = list(held)
-            self._block(state, "when the page connected", pad=False)
+            self._block(state, CONNECTED, pad=False)
             return
         state.blocked &= set(held)  # a blocked key released is a key like any other again
         for key in held:
@@ -203,25 +205,33 @@ class OperatorInput:
         first = state.pad_buttons is None
         state.pad_buttons = pressed
         state.pad_action, state.pad_why = self._gamepad.action(ros_axes, pressed)
-        if first and state.pad_action.any():
-            state.pad_blocked, state.blocked_why = True, "when the page connected"
-        if state.pad_blocked:
-            if state.pad_action.any():
-                state.pad_action = np.zeros(3)
-                state.pad_why = f"asked to move {state.blocked_why}: centre it or let go first"
-            else:
-                state.pad_blocked = False
+        if not state.pad_action.any():
+            state.pad_blocked = False
+        elif first or state.pad_blocked:
+            self._block_pad(state, CONNECTED if first else state.blocked_why)
 
-    @staticmethod
-    def _block(state: _Page, why: str, *, pad: bool = True) -> None:
+    def _silent(self, state: _Page, now: float) -> bool:
+        """Whether `state` has sent nothing for stale_timeout; if so, what it held is latched
+        (`_block`): its messages still to be read say what the operator held before."""
+        if now - state.seen <= self.stale_timeout:
+            return False
+        self._block(state, SILENCE)
+        return True
+
+    @classmethod
+    def _block(cls, state: _Page, why: str, *, pad: bool = True) -> None:
         """Latch what `state` asks for now: its held movement keys move nothing until released
         (and pressed again), nor its gamepad until it asks for zero."""
         state.blocked = {key for key in state.held if key in MOVE_BINDINGS}
-        if pad and state.pad_action.any():
-            state.pad_blocked, state.pad_action = True, np.zeros(3)
-            state.pad_why = f"asked to move {why}: centre it or let go first"
-        if state.blocked or state.pad_blocked:
+        if state.blocked:
             state.blocked_why = why
+        if pad and state.pad_action.any():
+            cls._block_pad(state, why)
+
+    @staticmethod
+    def _block_pad(state: _Page, why: str) -> None:
+        state.pad_blocked, state.pad_action, state.blocked_why = True, np.zeros(3), why
+        state.pad_why = f"asked to move {why}: centre it or let go first"
 
     def _key_action(self, state: _Page) -> tuple[np.ndarray | None, str]:
         why = ""
@@ -246,10 +256,9 @@ class OperatorInput:
                 return np.zeros(3), "no page connected"
             best, text = None, "released"
             for state in self._pages.values():
-                if now - state.seen > self.stale_timeout:
-                    if self._page_action(state).any() or state.held or state.pad_blocked:
+                if self._silent(state, now):
+                    if state.held or state.pad_blocked:  # it asked for something
                         text = f"page silent for {self.stale_timeout:g} s: stopped"
-                        self._block(state, "through a silence of the page")
                     continue
                 action, why = self._key_action(state)
                 if action is None:
