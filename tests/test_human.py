@@ -188,6 +188,12 @@ def test_episode_keys_are_one_vocabulary():
 def test_operator_statuses_round_trip():
     teleop = TeleopStatus("keyboard", "'i' held", True, "pause", "paused", 12, 2)
     assert TeleopStatus.from_msg(teleop.to_msg()) == teleop
+    latched = TeleopStatus("joy", "joy: timed out, stopped; moves again after a release",
+                           latched=True)  # fmt: skip
+    assert TeleopStatus.from_msg(latched.to_msg()) == latched
+    old = latched.to_msg()  # a teleop from before the latched value: not latched
+    old.values = [v for v in old.values if v.key != "latched"]
+    assert TeleopStatus.from_msg(old).latched is False
     injector = InjectorStatus("gaussian", True, tuple(np.eye(3).ravel() * 1e-3), 0.5, 0.1)
     assert InjectorStatus.from_msg(injector.to_msg()) == injector
     recorder = RecorderStatus({"/hsr/cmd_vel": 1}, None, True, {"late": 2, "duplicates": 0})
@@ -199,6 +205,10 @@ def test_a_bad_operator_status_names_its_value():
     msg = TeleopStatus("joy").to_msg()
     msg.values[[v.key for v in msg.values].index("paused")].value = "maybe"
     with pytest.raises(ValueError, match=r"dart/teleop/status value 'paused' must be 'true'"):
+        TeleopStatus.from_msg(msg)
+    msg = TeleopStatus("joy").to_msg()
+    msg.values[[v.key for v in msg.values].index("latched")].value = "1"
+    with pytest.raises(ValueError, match=r"dart/teleop/status value 'latched' must be 'true'"):
         TeleopStatus.from_msg(msg)
     msg = InjectorStatus("gaussian", True, (0.0,) * 9).to_msg()
     msg.values[2].value = "1 2 3"

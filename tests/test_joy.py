@@ -383,12 +383,13 @@ def test_joy_stopping_stops_the_robot_after_the_timeout(probe):
     probe.wait(lambda: "timed out" in probe.status.input, 5, "the status to say timed out")
     # Joys again, the deadman still held (a stalled driver's queue, read late): nothing moves
     # until the deadman is released.
-    probe.wait(lambda: probe.status.input.endswith("moves again after a release"), 5,
-               "the status to say what restarts it")  # fmt: skip
+    probe.wait(lambda: probe.status.input.endswith("moves again after a release")
+               and probe.status.latched, 5, "the status to say what restarts it")  # fmt: skip
     count = len(probe.labels)
     probe.drive(turning, lambda: len(probe.labels) >= count + 3, "labels after the timeout")
     assert not np.any(probe.labels[count:]), "Joys after a timeout must not move the robot"
     probe.release()
+    probe.wait(lambda: not probe.status.latched, 5, "the status to say the latch is gone")
     probe.moving([0.0, 0.0, -0.1], turning, "turning after the release")
 
 

@@ -214,6 +214,9 @@ class TeleopStatus:
     result: str = ""  # what that key did, or why it failed
     labels: int = 0  # labels published so far
     listeners: int = 0  # subscribers the label publisher is matched with (recorder, injector)
+    # A hold ran out (a stall of the console or joy driver): moving commands are refused until
+    # a release (HeldCommand's latch); `input` says so in words.
+    latched: bool = False
 
     def to_msg(self):
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -235,7 +238,8 @@ class TeleopStatus:
                                  f"got {v[key]!r}") from None  # fmt: skip
         return cls(v.get("source", msg.hardware_id), v.get("input", msg.message),
                    _flag(v, "paused", "dart/teleop/status"), v.get("key", ""),
-                   v.get("result", ""), **counts)  # fmt: skip
+                   v.get("result", ""), **counts,
+                   latched=_flag(v, "latched", "dart/teleop/status"))  # fmt: skip
 
 
 @dataclass(frozen=True)

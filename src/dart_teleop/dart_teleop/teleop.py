@@ -232,9 +232,11 @@ class Teleop(Node):
                                  "again")  # fmt: skip
 
     def _current_status(self, key: str, result: str) -> TeleopStatus:
+        held = getattr(self.source, "held", None)
         return TeleopStatus(self.source_name, getattr(self.source, "input", "running"),
                             self.paused, key, result, self.labels,
-                            self.pub.get_subscription_count())  # fmt: skip
+                            self.pub.get_subscription_count(),
+                            latched=held is not None and held.latched)  # fmt: skip
 
     def _report(self, key: str, result: str) -> None:
         self.get_logger().info(f"{key}: {result}")
@@ -244,8 +246,9 @@ class Teleop(Node):
     def publish_status(self) -> None:
         """On a change of the input, pause or matched listeners (checked every 0.2 s)."""
         status = self._current_status(self.status.key, self.status.result)
-        changed = (status.input, status.paused, status.listeners)
-        if changed != (self.status.input, self.status.paused, self.status.listeners):
+        changed = (status.input, status.paused, status.listeners, status.latched)
+        if changed != (self.status.input, self.status.paused, self.status.listeners,
+                       self.status.latched):  # fmt: skip
             self.status_pub.publish(status.to_msg())
         self.status = status
 

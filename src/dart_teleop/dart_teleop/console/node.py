@@ -469,7 +469,7 @@ class ConsoleNode(Node):
                 "drops": dict(getattr(r, "drops", {}) or {}), "matched": dict(r.matched)},
             "teleop": None if t is None else {
                 "source": t.source, "input": t.input, "paused": t.paused, "key": t.key,
-                "result": t.result, "labels": t.labels},
+                "result": t.result, "labels": t.labels, "latched": t.latched},
             "trainer": None if self.trainer is None else {
                 "round": self.trainer.round, "state": self.trainer.state,
                 "message": self.trainer.message},

@@ -268,7 +268,7 @@ function render(s) {
   else {
     // Held keys that move nothing say why: the console's latch (held through a silence: press
     // again) or the teleop's (its console hold ran out: it waits for a release).
-    const teleopLatched = t && t.input.includes("moves again after a release");
+    const teleopLatched = Boolean(t && t.latched);
     const moving = c.command.some((v) => v !== 0) && !teleopLatched;
     $("input").textContent = `${[...held.values()].join(" ")} held -> ` +
       (moving ? c.command.map((v) => v.toFixed(2)).join(" ")
