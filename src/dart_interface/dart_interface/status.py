@@ -1,7 +1,7 @@
-"""The status messages of the contract as dataclasses: hsr/episode, dart/recorder/status and
-dart/trainer/status.
+"""The status messages of the contract as dataclasses: hsr/episode, dart/recorder/status,
+dart/trainer/status, dart/teleop/status and dart/injector/status.
 
-Both travel as diagnostic_msgs/DiagnosticStatus with string key/values. `from_msg` takes a
+All travel as diagnostic_msgs/DiagnosticStatus with string key/values. `from_msg` takes a
 live rclpy message or one deserialised from a bag by rosbags (anything with `.message` and
 `.values` of `.key`/`.value`), and raises ValueError naming the key and the expected value.
 """
@@ -247,7 +247,7 @@ class InjectorStatus:
     """dart/injector/status: the noise model in force and whether it perturbs labels now."""
 
     mode: str
-    noise_on: bool  # false for mode none, and for gaussian/isotropic with an all-zero Sigma
+    noise_on: bool  # false for none, gaussian/isotropic with a zero Sigma, epsilon 0, beta 1
     sigma: tuple = ()  # 9 values, row-major
     beta: float = 0.5
     epsilon: float = 0.1
