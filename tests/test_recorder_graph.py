@@ -286,8 +286,46 @@ def test_sigterm_closes_the_open_bag_cleanly(domain, ros_context, tmp_path):
     assert entry["status"] == "complete"
     assert (data / "s" / "episode_0000" / "metadata.yaml").is_file()
     images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
-    # As many as the recorder had taken in when the signal came (8 sent; under load, few).
+    # What reached the recorder before the signal (test_a_stop_records_what_was_delivered...).
     assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 1
+
+
+def test_a_stop_records_what_was_delivered_before_it(domain, ros_context, tmp_path):
+    """The recorder is stopped (SIGSTOP: a process starved of CPU) for 8 steps of an episode,
+    so their messages wait for it in the middleware; it gets SIGTERM, then runs again. Before
+    it goes it takes in and writes all of them (run_node's drain), not only those it happened
+    to have taken when the signal came."""
+    data = tmp_path / "data"
+    nodes = recording_graph({"data_dir": str(data), "session": "s"}, {"seed": 81},
+                            domain=domain, log_dir=tmp_path)  # fmt: skip
+    probe = SimProbe(ros_context)
+    try:
+        drive = probe.drive_recording()
+        probe.reset()
+        probe.feed_labels(drive, steps=2)
+        os.killpg(nodes[0].pid, signal.SIGSTOP)
+        try:
+            probe.feed_labels(drive, steps=8)
+            probe.wait_next_observation()
+            probe.spin_for(0.5)  # the last step's messages are in flight to the recorder too
+            os.kill(nodes[0].pid, signal.SIGTERM)
+        finally:
+            os.killpg(nodes[0].pid, signal.SIGCONT)
+        assert nodes[0].process.wait(timeout=30) == 0, nodes[0].log()
+        assert nodes[0].wait_for_log("delivered before the stop"), nodes[0].log()
+        sent = sorted(sec * 10**9 + nanosec for sec, nanosec in probe.images)
+    finally:
+        probe.destroy()
+        for node in nodes:
+            node.stop()
+    (entry,) = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
+    assert entry["status"] == "complete"
+    bag = read_episode(data / "s" / "episode_0000")
+    images = [stamp(m) for m in bag["/hsr/head_camera/image_raw"]]
+    assert images == sent, (len(images), len(sent))  # 11: the reset's and 10 steps'
+    labels = {stamp(m) for m in bag["/dart/supervisor/cmd_vel"]}
+    assert labels == set(sent[:-1])  # every observation answered but the last
+    assert entry["counts"]["/hsr/head_camera/image_raw"] == len(sent)
 
 
 def test_more_cameras_are_recorded_beside_the_head_camera(domain, ros_context, tmp_path):

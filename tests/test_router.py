@@ -310,3 +310,19 @@ def test_discard_after_an_early_close_takes_the_episode_that_ended():
     record = router.discard()  # the operator judged it after its end
     assert record is sink.closed[0] and record.status == "discarded"
     assert router.discard() is None  # once
+
+
+def test_while_draining_the_open_episode_goes_on_and_no_new_one_begins():
+    router, sink, clock = make(close_grace=0.5)
+    observe(router, 0, 0)
+    router.draining = True  # the recorder got a stop signal and takes in its backlog
+    observe(router, 0, 1)
+    observe(router, 0, 2, done=True)  # the open episode still ends, with its success
+    observe(router, 1, 3, start=3)  # the sim's next episode: no bag for it
+    assert sink.opened == [0] and router.unassigned == 1
+    assert sink.stamps(0, T.image) == [s(0), s(1), s(2)]
+    assert router.current.record.episode == 0 and sink.closed == []
+    clock.now += 0.5
+    (closed,) = router.tick()  # episode 0 closes after its grace, as ever
+    assert closed.episode == 0 and closed.steps == 2 and closed.success
+    assert router.shutdown() == [] and len(sink.closed) == 1

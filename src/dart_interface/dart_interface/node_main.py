@@ -15,6 +15,12 @@ spin, it returns the next spin's timeout, or None once the node is done. The exi
 a clean stop is the node's `exit_code` attribute when it has one (replay: 2 when the
 subscribers it waited for never came), else 0.
 
+A node that must not lose what the middleware already delivered to it (the recorder) passes
+`drain`: after a stop signal, before the node goes, the executor runs on while `drain(node)`
+(a count of what the node has taken in) keeps changing, until it stays unchanged for
+DRAIN_QUIET s, at most DRAIN_MOST s: a node starved of CPU when Ctrl-C comes has its backlog
+waiting, which a stop at the next callback would throw away.
+
 A node asked to stop always stops: `stop_grace` seconds (20) after the first Ctrl-C or
 SIGTERM, a node still in its shutdown (a middleware teardown or a renderer that hangs) says so
 on stderr and exits EXIT_STUCK (3) at once. A node orphaned by a SIGKILLed launcher gets only
@@ -41,6 +47,8 @@ RCLError = rclpy_implementation.RCLError
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 POLL = 0.1  # s: the longest a stop request waits for the executor to come back
 STOP_GRACE = 20.0  # s from the first stop signal to a forced exit
+DRAIN_QUIET = 0.2  # s without a new message that end a drain
+DRAIN_MOST = 2.0  # s a drain lasts at most (a live graph keeps sending)
 EXIT_STUCK = 3
 
 __all__ = ["RCLError", "asks_for_help", "run_node"]
@@ -72,10 +80,12 @@ def run_node(
     step: Callable | None = None,
     stop_grace: float = STOP_GRACE,
     executor_class=SingleThreadedExecutor,
+    drain: Callable | None = None,
 ) -> int:
     """Spin `factory()` until Ctrl-C or SIGTERM (both end in a clean shutdown, exit 0).
 
-    `executor_class`: the recorder's is rclpy's EventsExecutor (recorder.py says why)."""
+    `executor_class`: the recorder's is rclpy's EventsExecutor (recorder.py says why).
+    `drain`: see the module doc."""
     argv = sys.argv[1:] if args is None else list(args)
     if asks_for_help(argv):
         print(usage(name, params, doc))
@@ -115,6 +125,11 @@ def run_node(
                 if timeout is None:
                     break
                 timeout = min(timeout, POLL)
+        if drain is not None and stop.is_set() and rclpy.ok():
+            start, taken = time.monotonic(), _drain(executor, lambda: drain(node))
+            if taken:
+                node.get_logger().info(f"took in {taken} message(s) delivered before the stop "
+                                       f"({time.monotonic() - start:.2f} s)")  # fmt: skip
     except ExternalShutdownException:
         pass
     except RCLError:
@@ -127,6 +142,18 @@ def run_node(
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return getattr(node, "exit_code", 0)
+
+
+def _drain(executor, taken: Callable[[], int]) -> int:
+    """Spin until `taken()` stays the same for DRAIN_QUIET s, or for DRAIN_MOST s in all; how
+    much it grew."""
+    start = changed = time.monotonic()
+    first = count = taken()
+    while (now := time.monotonic()) - changed < DRAIN_QUIET and now - start < DRAIN_MOST:
+        executor.spin_once(timeout_sec=DRAIN_QUIET / 4)
+        if (new := taken()) != count:
+            count, changed = new, time.monotonic()
+    return count - first
 
 
 def _exit_if_stuck(name: str, signum: int, grace: float) -> None:

@@ -5,7 +5,9 @@ the QoS the publishers offered, so latched topics replay as latched. Which episo
 message goes to is dart_teleop.router's job (by header stamp, so cross-topic arrival order
 does not matter); this node feeds it and is its sink. The Sigma in force is written at the
 start of every bag. See dart_teleop.session for the layout and the manifest, and
-dart_teleop.bag for crash safety (`recorder --repair SESSION_DIR` after a SIGKILL).
+dart_teleop.bag for crash safety (`recorder --repair SESSION_DIR` after a SIGKILL). Ctrl-C and
+SIGTERM first take in what the middleware delivered before them (node_main's drain), then
+close the bags.
 `cameras:=[hsr/hand_camera, ...]` records more cameras (each one's image_raw and camera_info)
 beside the head camera, into the same bags.
 
@@ -123,6 +125,7 @@ class Recorder(Node):
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
         self.errors = Throttle(5.0)  # bad messages: each kind once per 5 s
+        self.taken = 0  # messages taken in (run_node's drain watches it)
         p = declare_parameters(self, PARAMS)
         self.storage, self.flush_period = p["storage"], p["flush_period"]
         self.min_free = p["min_free_mb"] * 2**20
@@ -219,6 +222,7 @@ class Recorder(Node):
 
     # --- input ----------------------------------------------------------------------------
     def message_callback(self, topic: str, data: bytes) -> None:
+        self.taken += 1
         if topic == names.EPISODE:
             self.episode_callback(data)
         elif topic == names.SIGMA:
@@ -282,6 +286,12 @@ class Recorder(Node):
             f"{', ended' if status.done else ''}): its rest is not recorded; the sim's next "
             f"episode is recorded as episode {following}"
         )
+
+    def draining(self) -> int:
+        """run_node's drain: the messages taken in so far. From the first call on (a stop
+        signal came) no new episode is begun: what comes now finishes the open ones."""
+        self.router.draining = True
+        return self.taken
 
     # --- the router's sink ------------------------------------------------------------------
     def open(self, record: EpisodeRecord) -> None:
@@ -530,8 +540,9 @@ def main(args=None):
     # about 0.3 ms a wait); this one takes about half the user CPU per VGA image
     # (docs/results/throughput). Freed memory kept: see dart_interface.memory.
     keep_freed_memory()
+    # drain: a stop first writes what the middleware delivered before it (node_main's doc).
     return run_node(Recorder, "recorder", args, params=PARAMS, doc=__doc__,
-                    executor_class=EventsExecutor)  # fmt: skip
+                    executor_class=EventsExecutor, drain=Recorder.draining)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ every observation, the terminal one too, has its label and its executed command,
 other stamped topic holds one sample per observation. A recorder killed then loses nothing
 and leaves nothing to repair, where before a kill up to close_grace plus one housekeeping
 period after each end left a whole episode `recording`. A second sample of a stamp already
-in a closed bag is a duplicate there, not late. The router does no I/O: it calls its sink,
+in a closed bag is a duplicate there, not late. While `draining` (the recorder stops, taking in
+what the middleware delivered before) a status of a new episode begins none and is counted
+`unassigned`. The router does no I/O: it calls its sink,
 which opens, writes and closes the bags.
 """
 
@@ -155,6 +157,9 @@ class EpisodeRouter:
         self.unassigned = 0  # messages that belong to no recorded episode
         self.paused = False  # count messages in their record instead of writing them
         self.stopped: str | None = None  # why recording stopped for good
+        # The recorder is stopping and takes in what was delivered before: the open episodes
+        # go on, no new one is begun (its statuses are counted unassigned).
+        self.draining = False
 
     # --- input --------------------------------------------------------------------------
     def message(self, topic: str, stamp: int, data: bytes) -> None:
@@ -191,6 +196,9 @@ class EpisodeRouter:
             self.unassigned += 1
             return
         if self.current is None or number != self.current.record.episode:
+            if self.draining:
+                self.unassigned += 1
+                return
             if self.current:
                 self._finish(self.current)
             self._start(number, status)
