@@ -312,7 +312,7 @@ def test_a_stop_records_what_was_delivered_before_it(domain, ros_context, tmp_pa
         finally:
             os.killpg(nodes[0].pid, signal.SIGCONT)
         assert nodes[0].process.wait(timeout=30) == 0, nodes[0].log()
-        assert nodes[0].wait_for_log("delivered before the stop"), nodes[0].log()
+        assert nodes[0].wait_for_log("while draining after the stop signal"), nodes[0].log()
         sent = sorted(sec * 10**9 + nanosec for sec, nanosec in probe.images)
     finally:
         probe.destroy()

@@ -326,3 +326,13 @@ def test_while_draining_the_open_episode_goes_on_and_no_new_one_begins():
     (closed,) = router.tick()  # episode 0 closes after its grace, as ever
     assert closed.episode == 0 and closed.steps == 2 and closed.success
     assert router.shutdown() == [] and len(sink.closed) == 1
+
+
+def test_messages_held_for_an_episode_never_announced_count_as_unassigned_at_shutdown():
+    router, sink, _ = make()
+    observe(router, 0, 0)
+    router.draining = True
+    observe(router, 1, 3, start=3)  # image, label, command held; the status begins nothing
+    assert router.unassigned == 1 and len(router.pending) == 3
+    router.shutdown()
+    assert router.unassigned == 4 and router.pending == [] and sink.opened == [0]

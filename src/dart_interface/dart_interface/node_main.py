@@ -17,9 +17,11 @@ subscribers it waited for never came), else 0.
 
 A node that must not lose what the middleware already delivered to it (the recorder) passes
 `drain`: after a stop signal, before the node goes, the executor runs on while `drain(node)`
-(a count of what the node has taken in) keeps changing, until it stays unchanged for
-DRAIN_QUIET s, at most DRAIN_MOST s: a node starved of CPU when Ctrl-C comes has its backlog
-waiting, which a stop at the next callback would throw away.
+(a count of what the node has taken in) keeps changing, until it has waited DRAIN_QUIET s in
+all without a change (time in other callbacks, a slow flush, does not count), at most
+DRAIN_MOST s: a node starved of CPU when Ctrl-C comes has its backlog waiting, which a stop
+at the next callback would throw away. What arrives meanwhile is taken in too (a graph still
+running sends on: up to DRAIN_MOST s of it).
 
 A node asked to stop always stops: `stop_grace` seconds (20) after the first Ctrl-C or
 SIGTERM, a node still in its shutdown (a middleware teardown or a renderer that hangs) says so
@@ -128,8 +130,9 @@ def run_node(
         if drain is not None and stop.is_set() and rclpy.ok():
             start, taken = time.monotonic(), _drain(executor, lambda: drain(node))
             if taken:
-                node.get_logger().info(f"took in {taken} message(s) delivered before the stop "
-                                       f"({time.monotonic() - start:.2f} s)")  # fmt: skip
+                seconds = time.monotonic() - start
+                node.get_logger().info(f"took in {taken} message(s) while draining after the "
+                                       f"stop signal ({seconds:.2f} s)")  # fmt: skip
     except ExternalShutdownException:
         pass
     except RCLError:
@@ -145,14 +148,19 @@ def run_node(
 
 
 def _drain(executor, taken: Callable[[], int]) -> int:
-    """Spin until `taken()` stays the same for DRAIN_QUIET s, or for DRAIN_MOST s in all; how
-    much it grew."""
-    start = changed = time.monotonic()
+    """Spin until `taken()` has stayed the same through DRAIN_QUIET s of waiting, or for
+    DRAIN_MOST s in all; how much it grew. A spin counts as waiting for at most its timeout:
+    one that ran a slow callback other than a message's is no sign that the backlog is gone."""
+    wait = DRAIN_QUIET / 4
+    start, idle = time.monotonic(), 0.0
     first = count = taken()
-    while (now := time.monotonic()) - changed < DRAIN_QUIET and now - start < DRAIN_MOST:
-        executor.spin_once(timeout_sec=DRAIN_QUIET / 4)
+    while idle < DRAIN_QUIET and time.monotonic() - start < DRAIN_MOST:
+        began = time.monotonic()
+        executor.spin_once(timeout_sec=wait)
         if (new := taken()) != count:
-            count, changed = new, time.monotonic()
+            count, idle = new, 0.0
+        else:
+            idle += min(time.monotonic() - began, wait)
     return count - first
 
 

@@ -6,8 +6,9 @@ message goes to is dart_teleop.router's job (by header stamp, so cross-topic arr
 does not matter); this node feeds it and is its sink. The Sigma in force is written at the
 start of every bag. See dart_teleop.session for the layout and the manifest, and
 dart_teleop.bag for crash safety (`recorder --repair SESSION_DIR` after a SIGKILL). Ctrl-C and
-SIGTERM first take in what the middleware delivered before them (node_main's drain), then
-close the bags.
+SIGTERM first take in what reaches the recorder until 0.2 s of quiet, at most 2 s (node_main's
+drain: the backlog of a recorder starved of CPU), beginning no new episode, then close the
+bags.
 `cameras:=[hsr/hand_camera, ...]` records more cameras (each one's image_raw and camera_info)
 beside the head camera, into the same bags.
 
@@ -288,10 +289,11 @@ class Recorder(Node):
         )
 
     def draining(self) -> int:
-        """run_node's drain: the messages taken in so far. From the first call on (a stop
-        signal came) no new episode is begun: what comes now finishes the open ones."""
+        """run_node's drain: the messages taken in so far (none once recording stopped: there
+        is nothing to wait for). From the first call on (a stop signal came) no new episode is
+        begun: what comes now finishes the open ones."""
         self.router.draining = True
-        return self.taken
+        return 0 if self.router.stopped else self.taken
 
     # --- the router's sink ------------------------------------------------------------------
     def open(self, record: EpisodeRecord) -> None:

@@ -269,7 +269,10 @@ class EpisodeRouter:
         self.sink.stop(reason, error)
 
     def shutdown(self) -> list[tuple[EpisodeRecord, Exception]]:
-        """Close every open episode (each one even if another fails); the failures."""
+        """Close every open episode (each one even if another fails); the failures. Messages
+        still held for an episode never announced are counted unassigned."""
+        self.unassigned += len(self.pending)
+        self.pending = []
         failed = []
         for episode in self.open_episodes():
             try:
