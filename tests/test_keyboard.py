@@ -38,7 +38,7 @@ from dart_interface import names, qos
 from dart_interface.human import HeldCommand
 from dart_interface.messages import twist_to_action
 from dart_interface.status import EpisodeStatus
-from dart_teleop.keyboard import KeyInterpreter
+from dart_teleop.keyboard import KeyInterpreter, StallWatch
 from dart_teleop.keymap import Speeds
 from dart_teleop.terminal import (
     KITTY_FLAGS,
@@ -202,6 +202,44 @@ def test_a_slow_repeating_terminal_gets_a_longer_hold_never_above_key_timeout():
     clock.now += 0.45
     keys.handle(plain("l"))
     assert keys.hold == 0.8  # capped at key_timeout
+
+
+def test_plain_keys_read_late_stop_and_the_next_repeat_moves_at_its_short_hold():
+    keys, sink, clock = interpreter()
+    keys.handle(plain("i"))
+    clock.now += 2.0  # the teleop stalled; a backlog of repeats is read at once
+    for _ in range(5):
+        keys.handle(plain("i"), late=True)
+    assert sink.calls[-1] == ("stop", "key 'i' read late (the teleop stalled): moves on its "
+                              "next repeat")  # fmt: skip
+    assert not sink.held.current().any()
+    clock.now += 0.03
+    keys.handle(plain("i"))  # the next repeat: the key is still held
+    assert sink.calls[-1] == ("set", FORWARD, 0.12)
+    keys.handle(plain("p"), late=True)  # an episode key is carried out, late or not
+    assert sink.episode_keys == ["pause"]
+    kitty_keys, kitty_sink, _ = interpreter()
+    kitty_keys.handle(kitty("i"), late=True)  # kitty: its release would wait in order too
+    assert kitty_sink.held.current().tolist() == FORWARD
+
+
+def test_the_stall_watch_finds_a_gap_in_its_ticks_and_says_late_just_after():
+    clock = FakeClock()
+    watch = StallWatch(0.3, clock=clock)
+    for _ in range(10):
+        clock.now += 0.05
+        watch.tick()
+        assert not watch.late()
+    clock.now += 1.0  # stopped: no tick
+    assert watch.late()  # read before the watch ran again
+    watch.tick()  # the watch runs first
+    assert watch.late()
+    clock.now += 0.25
+    watch.tick()
+    assert watch.late()
+    clock.now += 0.06
+    watch.tick()
+    assert not watch.late()  # 0.31 s after the stall was found
 
 
 def test_a_single_tap_moves_for_key_timeout_then_stops():
@@ -546,6 +584,31 @@ class TestPlainTerminal:
         teleop.send(b"l")  # one tap, no repeats
         teleop.wait_label(lambda label: label == [0.0, 0.0, -0.2], "the turn")
         teleop.wait_label(zero, "zero after key_timeout without a key")
+
+    def test_keys_read_late_after_a_stall_move_nothing_until_the_next_repeat(self, teleop):
+        """The teleop stops (SIGSTOP: a process starved of CPU) while 'i' is held. The
+        repeats the terminal sends meanwhile wait in it and are read at once when the teleop
+        runs again: late, they move nothing, whether the key was released during the stall
+        (nothing more comes) or is still held (its next repeat moves again)."""
+        probe, group = teleop.probe, teleop.process.pid
+        for still_held in (False, True):
+            teleop.hold(b"i", 1.0)
+            teleop.wait_label(lambda label: label == FORWARD, "moving before the stall")
+            os.killpg(group, signal.SIGSTOP)
+            try:
+                teleop.hold(b"i", 0.8, delay=0.0)  # repeats that wait in the terminal
+                if not still_held:
+                    probe.spin_for(0.5)  # released during the stall
+                mark = len(probe.labels)
+            finally:
+                os.killpg(group, signal.SIGCONT)
+            if still_held:
+                teleop.hold(b"i", 1.0, delay=0.0)  # the repeats go on after the stall
+                assert FORWARD in probe.labels[mark:], "a key held through the stall moves on"
+                teleop.wait_label(zero, "a zero label after the release")
+                continue
+            probe.spin_for(1.0)
+            assert not any(any(label) for label in probe.labels[mark:]), probe.labels[mark:]
 
     def test_episode_key_n_starts_the_next_episode(self, teleop):
         probe = teleop.probe

@@ -26,7 +26,11 @@ When does a key's command end? A terminal reports what the operator does in one 
     bunching), never above key_timeout. So a released key stops within about 0.12 s, not
     0.8 s: only a single tap moves for key_timeout;
   * an episode key arriving again within key_timeout is its own auto-repeat, ignored (holding
-    `n` does not reset twice).
+    `n` does not reset twice);
+  * keys read just after a stall of the teleop (it did not run for STALL s: SIGSTOP, a starved
+    CPU, swap) waited in the terminal through it: a movement key among them moves nothing
+    (the operator may have let go long before; a key still held moves on its next repeat).
+    With the kitty protocol the releases wait there too, in order, so nothing is late.
 
 A reader thread decodes keys (dart_teleop.terminal) and calls `set_command` / `stop` /
 `episode_key`; publishing is the base class's (dart_interface.human: a label per observation and
@@ -48,7 +52,7 @@ from dart_teleop import keymap
 from dart_teleop.keymap import EPISODE_BINDINGS, MOVE_BINDINGS, SPEED_BINDINGS, Speeds
 from dart_teleop.terminal import KITTY_FLAGS, QUERY_TIMEOUT, KeyEvent, Terminal
 
-__all__ = ["DISPLAY_PERIOD", "PARAMS", "KeyInterpreter", "KeyboardSource"]
+__all__ = ["DISPLAY_PERIOD", "PARAMS", "KeyInterpreter", "KeyboardSource", "StallWatch"]
 
 PARAMS = (
     ParamSpec("key_timeout", 0.8, "keyboard: seconds a first key press holds its command in a "
@@ -62,8 +66,34 @@ PARAMS = (
               read_only=True),
 )  # fmt: skip
 DISPLAY_PERIOD = 0.2  # s between status-line redraws, at most
+STALL = 0.3  # s the teleop did not run after which the keys read next are late
+STALL_TICK = 0.05  # s between the stall watch's looks at the clock
 REPEAT_MARGIN = 2.0  # a repeat holds for this many times the longest recent repeat gap
 REPEAT_GAPS = 8  # how many recent repeat gaps count
+
+
+class StallWatch:
+    """Tells whether this process just did not run for more than `gap` seconds.
+
+    `tick()` (a thread calls it every STALL_TICK s) notes the time; a tick `gap` or more after
+    the previous one found a stall. `late()` is true while the last tick is `gap` old (the
+    process runs again, the watch has not yet) and for `gap` after a stall was found: keys
+    read then may have waited through it. ROS-free, clock injected."""
+
+    def __init__(self, gap: float = STALL, clock=time.monotonic):
+        self.gap, self.clock = gap, clock
+        self.last = clock()
+        self.ended = -math.inf  # when the latest stall was found
+
+    def tick(self) -> None:
+        now = self.clock()
+        if now - self.last >= self.gap:
+            self.ended = now
+        self.last = now
+
+    def late(self) -> bool:
+        now = self.clock()
+        return now - self.last >= self.gap or now - self.ended < self.gap
 
 
 class KeyInterpreter:
@@ -84,14 +114,16 @@ class KeyInterpreter:
         self._gaps = deque(maxlen=REPEAT_GAPS)
         self.hold = None  # plain: the hold the latest movement key got
 
-    def handle(self, event: KeyEvent) -> None:
+    def handle(self, event: KeyEvent, *, late: bool = False) -> None:
+        """One key event; `late`: read just after a stall of the teleop (StallWatch), so a
+        plain terminal's movement key in it stops instead of moving (the module doc)."""
         if event.kitty:
             self._kitty(event)
         else:
-            self._plain(event)
+            self._plain(event, late)
 
     # --- plain terminal: every byte a press; timeouts end commands ---------------------------
-    def _plain(self, event: KeyEvent) -> None:
+    def _plain(self, event: KeyEvent, late: bool = False) -> None:
         now = self.clock()
         again = event.key == self._last_key and now - self._last_time < self.key_timeout
         self._last_key, self._last_time = event.key, now
@@ -108,6 +140,10 @@ class KeyInterpreter:
         if key in MOVE_BINDINGS:
             action = self.speeds.action(key)
             self.hold = self._plain_hold(again, now)
+            if late:
+                self.sink.stop(f"key {key!r} read late (the teleop stalled): moves on its "
+                               "next repeat")  # fmt: skip
+                return
             if not action.any():
                 self.sink.stop(f"key {key!r}: stop")
                 return
@@ -189,6 +225,7 @@ class KeyboardSource(HumanSource):
                                    repeat_timeout=values["repeat_timeout"])  # fmt: skip
         self._closing = threading.Event()
         self._shown = None
+        self.stall = StallWatch()
         try:
             self.terminal.enter_raw()
             self.terminal.install_guards(on_hangup=self._hang_up)
@@ -206,6 +243,7 @@ class KeyboardSource(HumanSource):
             self._threads = [
                 threading.Thread(target=self._read_keys, name="keyboard-reader", daemon=True),
                 threading.Thread(target=self._display, name="keyboard-display", daemon=True),
+                threading.Thread(target=self._watch, name="keyboard-stall-watch", daemon=True),
             ]
             for thread in self._threads:
                 thread.start()
@@ -250,14 +288,19 @@ class KeyboardSource(HumanSource):
                 events = self.terminal.read_events()
                 if events is None:
                     return
+                late = self.stall.late()
                 for event in events:
-                    self.keys.handle(event)
+                    self.keys.handle(event, late=late)
         except EOFError:
             log.warning("keyboard: the terminal closed: stopping and quitting")
             self._quit("terminal closed")
         except Exception as err:  # a bug must not leave the robot moving
             log.error(f"keyboard: key reader failed ({type(err).__name__}: {err}): quitting")
             self._quit("key reader failed")
+
+    def _watch(self) -> None:
+        while not self._closing.wait(STALL_TICK):
+            self.stall.tick()
 
     def _display(self) -> None:
         while not self._closing.wait(DISPLAY_PERIOD):
