@@ -225,7 +225,6 @@ class KeyboardSource(HumanSource):
                                    repeat_timeout=values["repeat_timeout"])  # fmt: skip
         self._closing = threading.Event()
         self._shown = None
-        self.stall = StallWatch()
         try:
             self.terminal.enter_raw()
             self.terminal.install_guards(on_hangup=self._hang_up)
@@ -240,6 +239,7 @@ class KeyboardSource(HumanSource):
             self.terminal.write(f"{keymap.KEY_HELP}\n{mode}\n".encode())
             for event in early:
                 self.keys.handle(event)
+            self.stall = StallWatch()  # from now on (the query above may take a while)
             self._threads = [
                 threading.Thread(target=self._read_keys, name="keyboard-reader", daemon=True),
                 threading.Thread(target=self._display, name="keyboard-display", daemon=True),
