@@ -608,7 +608,9 @@ class TestPlainTerminal:
                 teleop.wait_label(zero, "a zero label after the release")
                 continue
             probe.spin_for(1.0)
-            assert not any(any(label) for label in probe.labels[mark:]), probe.labels[mark:]
+            after = probe.labels[mark:]
+            moving = sum(map(any, after))
+            assert not moving, f"{moving} of {len(after)} labels after the stall moved"
 
     def test_episode_key_n_starts_the_next_episode(self, teleop):
         probe = teleop.probe
