@@ -206,40 +206,55 @@ def test_a_slow_repeating_terminal_gets_a_longer_hold_never_above_key_timeout():
 
 def test_plain_keys_read_late_stop_and_the_next_repeat_moves_at_its_short_hold():
     keys, sink, clock = interpreter()
-    keys.handle(plain("i"))
-    clock.now += 2.0  # the teleop stalled; a backlog of repeats is read at once
-    for _ in range(5):
-        keys.handle(plain("i"), late=True)
+    watch = StallWatch(0.3, clock=clock)
+
+    def read(*typed):  # one read of the key reader: its keys, late or not by the watch
+        late = watch.take()
+        for key in typed:
+            keys.handle(plain(key), late=late)
+
+    read("i")
+    for _ in range(10):  # the teleop stalls; its watch does not tick
+        clock.now += 0.2
+    read(*"iiiii")  # the backlog, read before the watch runs again
     assert sink.calls[-1] == ("stop", "key 'i' read late (the teleop stalled): moves on its "
                               "next repeat")  # fmt: skip
     assert not sink.held.current().any()
+    watch.tick()  # the watch runs: it counts the stall the reader has already taken
     clock.now += 0.03
-    keys.handle(plain("i"))  # the next repeat: the key is still held
+    read("i")  # the next repeat: the key is still held
     assert sink.calls[-1] == ("set", FORWARD, 0.12)
-    keys.handle(plain("p"), late=True)  # an episode key is carried out, late or not
-    assert sink.episode_keys == ["pause"]
+    clock.now += 2.0
+    watch.tick()  # a stall the watch finds first
+    read("p", "i")  # an episode key is carried out, late or not; the movement key is late
+    assert sink.episode_keys == ["pause"] and sink.calls[-1][0] == "stop"
+    clock.now += 0.03
+    read("i")
+    assert sink.calls[-1][0] == "set"
     kitty_keys, kitty_sink, _ = interpreter()
     kitty_keys.handle(kitty("i"), late=True)  # kitty: its release would wait in order too
     assert kitty_sink.held.current().tolist() == FORWARD
 
 
-def test_the_stall_watch_finds_a_gap_in_its_ticks_and_says_late_just_after():
+def test_the_stall_watch_tells_the_first_read_after_a_stall_whichever_thread_runs_first():
     clock = FakeClock()
     watch = StallWatch(0.3, clock=clock)
     for _ in range(10):
         clock.now += 0.05
         watch.tick()
-        assert not watch.late()
+        assert not watch.take()
     clock.now += 1.0  # stopped: no tick
-    assert watch.late()  # read before the watch ran again
+    assert watch.take()  # the reader runs first
+    watch.tick()  # then the watch: the stall it counts was taken
+    assert not watch.take()
+    clock.now += 1.0
     watch.tick()  # the watch runs first
-    assert watch.late()
-    clock.now += 0.25
+    clock.now += 0.5  # and the reader long after (starved): still told, once
     watch.tick()
-    assert watch.late()
-    clock.now += 0.06
+    assert watch.take() and not watch.take()
+    clock.now += 0.29  # a gap under the threshold is no stall
     watch.tick()
-    assert not watch.late()  # 0.31 s after the stall was found
+    assert not watch.take()
 
 
 def test_a_single_tap_moves_for_key_timeout_then_stops():
@@ -341,6 +356,17 @@ def test_raw_mode_and_kitty_are_given_back(pty):
     term.restore()  # idempotent: no second pop
     time.sleep(0.05)
     assert pty.pops == 1 and pty.output.count(POP) == 1
+
+
+def test_keys_typed_before_raw_mode_are_dropped(pty):
+    pty.send(b"iii")  # typed while the teleop started (cooked mode: they wait in the terminal)
+    term = Terminal(pty.slave, pty.slave)
+    term.enter_raw()
+    try:
+        pty.send(b"k")
+        assert [event.key for event in term.read_events(timeout=5.0)] == ["k"]
+    finally:
+        term.close()
 
 
 @pytest.mark.parametrize("answer", ["plain", "none"])

@@ -27,10 +27,11 @@ When does a key's command end? A terminal reports what the operator does in one 
     0.8 s: only a single tap moves for key_timeout;
   * an episode key arriving again within key_timeout is its own auto-repeat, ignored (holding
     `n` does not reset twice);
-  * keys read just after a stall of the teleop (it did not run for STALL s: SIGSTOP, a starved
-    CPU, swap) waited in the terminal through it: a movement key among them moves nothing
-    (the operator may have let go long before; a key still held moves on its next repeat).
-    With the kitty protocol the releases wait there too, in order, so nothing is late.
+  * the keys of the first read after a stall of the teleop (it did not run for STALL s:
+    SIGSTOP, a starved CPU, swap) waited in the terminal through it: a movement key among
+    them moves nothing (the operator may have let go long before; a key still held moves on
+    its next repeat, read after them). With the kitty protocol the releases wait there too,
+    in order, so nothing is late.
 
 A reader thread decodes keys (dart_teleop.terminal) and calls `set_command` / `stop` /
 `episode_key`; publishing is the base class's (dart_interface.human: a label per observation and
@@ -73,27 +74,35 @@ REPEAT_GAPS = 8  # how many recent repeat gaps count
 
 
 class StallWatch:
-    """Tells whether this process just did not run for more than `gap` seconds.
+    """Tells the key reader whether what it read may have waited through a stall of this
+    process (it did not run for `gap` seconds or more).
 
     `tick()` (a thread calls it every STALL_TICK s) notes the time; a tick `gap` or more after
-    the previous one found a stall. `late()` is true while the last tick is `gap` old (the
-    process runs again, the watch has not yet) and for `gap` after a stall was found: keys
-    read then may have waited through it. ROS-free, clock injected."""
+    the previous one counts a stall. `take()`, once per read, is true for the first read after
+    a stall, whichever thread ran first when the process ran again: the watch (the stall is
+    counted and not yet taken) or the reader (the last tick is `gap` old: the next tick counts
+    that stall, already taken). ROS-free, clock injected."""
 
     def __init__(self, gap: float = STALL, clock=time.monotonic):
         self.gap, self.clock = gap, clock
+        self._lock = threading.Lock()
         self.last = clock()
-        self.ended = -math.inf  # when the latest stall was found
+        self.stalls = 0  # counted by tick
+        self._taken = 0  # stalls the reader has been told of
 
     def tick(self) -> None:
-        now = self.clock()
-        if now - self.last >= self.gap:
-            self.ended = now
-        self.last = now
+        with self._lock:
+            now = self.clock()
+            if now - self.last >= self.gap:
+                self.stalls += 1
+            self.last = now
 
-    def late(self) -> bool:
-        now = self.clock()
-        return now - self.last >= self.gap or now - self.ended < self.gap
+    def take(self) -> bool:
+        with self._lock:
+            under_way = self.clock() - self.last >= self.gap
+            late = under_way or self.stalls != self._taken
+            self._taken = self.stalls + under_way
+            return late
 
 
 class KeyInterpreter:
@@ -288,7 +297,7 @@ class KeyboardSource(HumanSource):
                 events = self.terminal.read_events()
                 if events is None:
                     return
-                late = self.stall.late()
+                late = self.stall.take()
                 for event in events:
                     self.keys.handle(event, late=late)
         except EOFError:

@@ -279,6 +279,9 @@ class Terminal:
         with self._lock:
             self._restored = False
             termios.tcsetattr(self.fd_in, termios.TCSANOW, attrs)
+            # Keys typed before (while `ros2 run` started, in cooked mode) are dropped, not
+            # read as presses the moment the teleop runs.
+            termios.tcflush(self.fd_in, termios.TCIFLUSH)
 
     def query_kitty(self, timeout: float = QUERY_TIMEOUT) -> tuple[bool, list]:
         """(supported, the key events that came meanwhile); in raw mode."""
