@@ -257,6 +257,10 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
             "resumed after round 1"), 60), nodes[1].log()  # fmt: skip
         np.testing.assert_allclose(np.reshape(sigmas[-1].data, (3, 3)), result["sigma"])
         assert (statuses[-1].round, statuses[-1].checkpoint) == (1, checkpoints[0])
+        # A fresh client for the new server, so that discovery settles before the call
+        # (GraphProbe.ready): the old one's answer from the new server was lost once (CI-like
+        # load), its call waiting out 30 s.
+        train = probe.node.create_client(Trigger, "dart/trainer/train")
         reply = probe.spin_call(train, Trigger.Request(), settle=True)
         assert reply.success and "round 2 started" in reply.message, reply.message
         assert probe.spin_until(lambda: statuses[-1].state == "done" and statuses[-1].round == 2,

@@ -1,6 +1,7 @@
 """Zombie Fast DDS segments and ports: a killed node's are removed by the launcher, a living
 one's kept."""
 
+import contextlib
 import fcntl
 import os
 import signal
@@ -43,6 +44,15 @@ def test_only_old_unlocked_segments_are_removed(tmp_path):
 
 def segments() -> set[str]:
     return {n for n in os.listdir(SHM_DIR) if n.startswith("fastrtps_") and n.endswith("_el")}
+
+
+def inodes(names) -> dict[str, int]:
+    """The inode of each of these files of SHM_DIR that exists."""
+    found = {}
+    for name in names:
+        with contextlib.suppress(FileNotFoundError):
+            found[name] = os.stat(SHM_DIR / name).st_ino
+    return found
 
 
 def held_by(pid: int) -> set[str]:
@@ -90,8 +100,12 @@ def test_a_sigkilled_nodes_segments_go_when_it_is_stopped_a_living_ones_stay(dom
         os.killpg(node.pid, signal.SIGKILL)  # no clean shutdown: its files stay ...
         node.process.wait(30)
         assert own <= segments()
+        files = inodes(own)
         assert node.stop() == -signal.SIGKILL  # ... until the launcher sees it was killed
-        assert not own & segments(), own & segments()
+        # Gone: a name seen again is a new file of another participant (a port number is
+        # taken again at once: the living sim, or another test's node, opens it anew).
+        left = {name for name, inode in inodes(own).items() if files[name] == inode}
+        assert not left, left
         # The living sim's (locked) files are all still there, and it still runs.
         assert living <= segments() and alive.alive(), living - segments()
         assert not (alive.stop() or alive.log().count("Traceback"))
