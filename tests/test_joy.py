@@ -184,6 +184,25 @@ def test_evdev_events_map_xpad_codes_to_joy_indices():
     assert DEFAULT_ABS[0x02].maximum == 255
 
 
+def test_an_evdev_overflow_drops_the_incomplete_report_and_releases_the_deadman():
+    """A stalled reader's evdev buffer overflowed: the kernel dropped what it held (LB's
+    release among it) and sent SYN_DROPPED. The events up to the next SYN_REPORT are
+    incomplete; a file that is not a device cannot be asked its state, so every button is
+    taken as released and every axis at 0, and LB must be pressed again to drive."""
+    state = JoyState.zeros(8, 11)
+    decoder = EvdevDecoder(state)
+    assert decoder.feed(ev(EV_KEY, 0x136, 1) + ev(EV_ABS, 0x01, -32768) + ev(EV_SYN, 0, 0))
+    assert state.buttons[LB] == 1 and state.axes[LY] == 1.0
+    assert decoder.feed(ev(EV_SYN, 3, 0) + ev(EV_ABS, 0x01, -32768) + ev(EV_SYN, 0, 0))
+    assert state.buttons[LB] == 0 and state.axes[LY] == 0.0 and decoder.drops == 1
+    assert decoder.feed(ev(EV_ABS, 0x01, -32768) + ev(EV_SYN, 0, 0))  # the stick: LB still up
+    assert state.axes[LY] == 1.0 and state.buttons[LB] == 0
+    # A device is asked instead (JoyReader's EVIOCGKEY and EVIOCGABS).
+    asked = EvdevDecoder(state := JoyState.zeros(8, 11), resync=lambda s: s.set_button(RB, 1))
+    asked.feed(ev(EV_KEY, 0x136, 1) + ev(EV_SYN, 0, 0) + ev(EV_SYN, 3, 0) + ev(EV_SYN, 0, 0))
+    assert state.buttons[LB] == 1 and state.buttons[RB] == 1  # what the device said, only
+
+
 def test_interface_follows_the_device_name():
     assert interface_of("/dev/input/js0") == "js"
     assert interface_of("/dev/input/event7") == "evdev"

@@ -24,6 +24,13 @@ buttons 0/1. For the xpad driver (Xbox pads) both interfaces give one layout:
     axes     0 LX, 1 LY, 2 LT, 3 RX, 4 RY, 5 RT, 6 d-pad X, 7 d-pad Y
     buttons  0 A, 1 B, 2 X, 3 Y, 4 LB, 5 RB, 6 back, 7 start, 8 guide, 9 LS, 10 RS
 
+When an evdev client's buffer overflows (the reader stalled: SIGSTOP, a starved CPU), the
+kernel drops the events it holds and sends SYN_DROPPED: the events up to the next SYN_REPORT
+are incomplete and dropped here too, and the state is read again from the device (EVIOCGKEY,
+EVIOCGABS), or, for a file that is not a device, taken as every button released and every
+axis at 0. A deadman released among the dropped events is released here too. The joystick API
+needs none of this: after an overflow it sends the whole state again (JS_EVENT_INIT).
+
 `read()` raises `DeviceLost` when the device goes away (ENODEV or EIO from read, or EOF: the
 writer of a FIFO closed it, a recording ended), distinct from an `OSError` of any other kind.
 """
@@ -61,6 +68,7 @@ JSIOCGAXES, JSIOCGBUTTONS = 0x80016A11, 0x80016A12  # _IOR('j', 0x11 / 0x12, __u
 # --- evdev (linux/input.h, input-event-codes.h) ---------------------------------------------
 INPUT_EVENT = struct.Struct("<qqHHi")  # struct timeval (64-bit), type, code, value
 EV_SYN, EV_KEY, EV_ABS = 0x00, 0x01, 0x03
+SYN_REPORT, SYN_DROPPED = 0, 3
 BTN_MISC, BTN_JOYSTICK, KEY_MAX, ABS_MAX = 0x100, 0x120, 0x2FF, 0x3F
 ABS_INFO = struct.Struct("<6i")  # value, minimum, maximum, fuzz, flat, resolution
 
@@ -75,6 +83,10 @@ def eviocgabs(code: int) -> int:
 
 def eviocgbit(ev_type: int, size: int) -> int:
     return _ioc(2, ord("E"), 0x20 + ev_type, size)  # _IOR('E', 0x20 + ev, bits)
+
+
+def eviocgkey(size: int) -> int:
+    return _ioc(2, ord("E"), 0x18, size)  # _IOR('E', 0x18, len): the keys held now
 
 
 # The xpad driver's codes in the joystick API's order (see the module doc): evdev code -> index.
@@ -197,13 +209,27 @@ class EvdevDecoder(_Decoder):
 
     record = INPUT_EVENT
 
-    def __init__(self, state: JoyState, deadzone: float = 0.0, *, layout=None, ranges=None):
+    def __init__(self, state: JoyState, deadzone: float = 0.0, *, layout=None, ranges=None,
+                 resync=None):  # fmt: skip
+        """resync: reads the device's state into `state` after a SYN_DROPPED (JoyReader's);
+        None: every button released and every axis at 0 (the module doc)."""
         super().__init__(state, deadzone)
         self.layout = XPAD_LAYOUT if layout is None else layout
         self.ranges = DEFAULT_ABS if ranges is None else ranges
+        self.resync = resync
+        self.dropping = False  # after SYN_DROPPED, until the next SYN_REPORT
+        self.drops = 0  # SYN_DROPPED seen
 
     def _apply(self, _sec, _usec, kind, code, value) -> bool:
         if kind == EV_SYN:
+            if code == SYN_DROPPED:
+                self.dropping = True
+                self.drops += 1
+            elif code == SYN_REPORT and self.dropping:
+                self.dropping = False
+                return self._resync()
+            return False
+        if self.dropping:
             return False
         if kind == EV_KEY and code in self.layout["buttons"]:
             return self.state.set_button(self.layout["buttons"][code], 1 if value else 0)
@@ -213,6 +239,15 @@ class EvdevDecoder(_Decoder):
             return self.state.set_axis(self.layout["axes"][code], x)
         self.unknown += 1
         return False
+
+    def _resync(self) -> bool:
+        before = self.state.copy()
+        if self.resync is not None:
+            self.resync(self.state)
+        else:
+            self.state.axes[:] = [0.0] * len(self.state.axes)
+            self.state.buttons[:] = [0] * len(self.state.buttons)
+        return self.state != before
 
 
 def interface_of(path) -> str:
@@ -274,17 +309,26 @@ class JoyReader:
                 if layout is not None:
                     n_axes, n_buttons = len(layout["axes"]), len(layout["buttons"])
                 self.state = JoyState.zeros(n_axes, n_buttons)
-                self.decoder = EvdevDecoder(self.state, deadzone, layout=layout, ranges=ranges)
+                resync = self._evdev_state if ranges else None
+                self.decoder = EvdevDecoder(self.state, deadzone, layout=layout, ranges=ranges,
+                                            resync=resync)  # fmt: skip
                 if ranges:  # an axis at rest reports its value, not 0: start from there
-                    for code, index in layout["axes"].items():
-                        value = ABS_INFO.unpack(fcntl.ioctl(self.fd, eviocgabs(code),
-                                                            bytes(ABS_INFO.size)))[0]  # fmt: skip
-                        info = ranges[code]
-                        self.state.set_axis(index, normalise(value, info.minimum, info.maximum,
-                                                             deadzone))  # fmt: skip
+                    self._evdev_state(self.state)
         except BaseException:
             os.close(self.fd)
             raise
+
+    def _evdev_state(self, state: JoyState) -> None:
+        """The device's axes and buttons now (EVIOCGABS, EVIOCGKEY) into `state`."""
+        decoder, layout = self.decoder, self.decoder.layout
+        for code, index in layout["axes"].items():
+            value = ABS_INFO.unpack(fcntl.ioctl(self.fd, eviocgabs(code), bytes(ABS_INFO.size)))[0]
+            info = decoder.ranges[code]
+            state.set_axis(index, normalise(value, info.minimum, info.maximum, decoder.deadzone))
+        held = set(_bits(fcntl.ioctl(self.fd, eviocgkey(KEY_MAX // 8 + 1),
+                                     bytes(KEY_MAX // 8 + 1)), KEY_MAX + 1))  # fmt: skip
+        for code, index in layout["buttons"].items():
+            state.set_button(index, 1 if code in held else 0)
 
     def fileno(self) -> int:
         return self.fd
