@@ -249,12 +249,19 @@ def test_the_stall_watch_tells_the_first_read_after_a_stall_whichever_thread_run
     assert not watch.take()
     clock.now += 1.0
     watch.tick()  # the watch runs first
-    clock.now += 0.5  # and the reader long after (starved): still told, once
+    assert watch.pending() and watch.pending()  # what the labels see: not taken
+    clock.now += 0.4  # and the reader later (starved): still told, once
     watch.tick()
-    assert watch.take() and not watch.take()
+    assert watch.take() and not watch.take() and not watch.pending()
     clock.now += 0.29  # a gap under the threshold is no stall
     watch.tick()
     assert not watch.take()
+    clock.now += 1.0
+    watch.tick()  # a stall with nothing typed meanwhile
+    for _ in range(11):
+        clock.now += 0.05
+        watch.tick()
+    assert not watch.pending() and not watch.take()  # a press 0.55 s later is a new one
 
 
 def test_a_single_tap_moves_for_key_timeout_then_stops():

@@ -28,10 +28,11 @@ When does a key's command end? A terminal reports what the operator does in one 
   * an episode key arriving again within key_timeout is its own auto-repeat, ignored (holding
     `n` does not reset twice);
   * the keys of the first read after a stall of the teleop (it did not run for STALL s:
-    SIGSTOP, a starved CPU, swap) waited in the terminal through it: a movement key among
-    them moves nothing (the operator may have let go long before; a key still held moves on
-    its next repeat, read after them). With the kitty protocol the releases wait there too,
-    in order, so nothing is late.
+    SIGSTOP, a starved CPU, swap), within LATE_WINDOW of it, waited in the terminal through
+    it: a movement key among them moves nothing (the operator may have let go long before; a
+    key still held moves on its next repeat, read after them). With the kitty protocol the
+    releases wait there too, in order, so nothing is late; in both, the labels sent before
+    that first read carry zero (the executor labels the observations queued meanwhile).
 
 A reader thread decodes keys (dart_teleop.terminal) and calls `set_command` / `stop` /
 `episode_key`; publishing is the base class's (dart_interface.human: a label per observation and
@@ -46,6 +47,8 @@ import os
 import threading
 import time
 from collections import deque
+
+import numpy as np
 
 from dart_interface.human import HumanSource
 from dart_interface.params import ParamSpec
@@ -68,6 +71,7 @@ PARAMS = (
 )  # fmt: skip
 DISPLAY_PERIOD = 0.2  # s between status-line redraws, at most
 STALL = 0.3  # s the teleop did not run after which the keys read next are late
+LATE_WINDOW = 0.5  # s after a stall within which the first read is its backlog
 STALL_TICK = 0.05  # s between the stall watch's looks at the clock
 REPEAT_MARGIN = 2.0  # a repeat holds for this many times the longest recent repeat gap
 REPEAT_GAPS = 8  # how many recent repeat gaps count
@@ -81,13 +85,17 @@ class StallWatch:
     the previous one counts a stall. `take()`, once per read, is true for the first read after
     a stall, whichever thread ran first when the process ran again: the watch (the stall is
     counted and not yet taken) or the reader (the last tick is `gap` old: the next tick counts
-    that stall, already taken). ROS-free, clock injected."""
+    that stall, already taken). A first read more than `window` after the stall was counted
+    is a new press, not the backlog (read as soon as the process runs). `pending()` says the
+    same without taking it (the labels sent before the reader has read the backlog).
+    ROS-free, clock injected."""
 
-    def __init__(self, gap: float = STALL, clock=time.monotonic):
-        self.gap, self.clock = gap, clock
+    def __init__(self, gap: float = STALL, clock=time.monotonic, window: float = LATE_WINDOW):
+        self.gap, self.clock, self.window = gap, clock, window
         self._lock = threading.Lock()
         self.last = clock()
         self.stalls = 0  # counted by tick
+        self.found = -math.inf  # when the latest one was counted
         self._taken = 0  # stalls the reader has been told of
 
     def tick(self) -> None:
@@ -95,14 +103,25 @@ class StallWatch:
             now = self.clock()
             if now - self.last >= self.gap:
                 self.stalls += 1
+                self.found = now
             self.last = now
 
     def take(self) -> bool:
         with self._lock:
-            under_way = self.clock() - self.last >= self.gap
-            late = under_way or self.stalls != self._taken
+            under_way, late = self._late()
             self._taken = self.stalls + under_way
             return late
+
+    def pending(self) -> bool:
+        with self._lock:
+            return self._late()[1]
+
+    def _late(self) -> tuple[bool, bool]:
+        """(a stall under way, whether a read now is late); under the lock."""
+        now = self.clock()
+        under_way = now - self.last >= self.gap
+        recent = self.stalls != self._taken and now - self.found < self.window
+        return under_way, under_way or recent
 
 
 class KeyInterpreter:
@@ -260,6 +279,14 @@ class KeyboardSource(HumanSource):
             self.terminal.close()
             raise
         node.get_logger().info(mode)
+
+    def _action(self) -> np.ndarray:
+        """Zero while a stall of the teleop is not yet taken by the key reader: the labels the
+        executor sends for the observations queued meanwhile must not carry a held key whose
+        release still waits in the terminal (the kitty protocol's too)."""
+        action = super()._action()
+        stall = getattr(self, "stall", None)  # made once the terminal is set up
+        return np.zeros_like(action) if stall is not None and stall.pending() else action
 
     def mode_text(self) -> str:
         if self.kitty:
