@@ -389,3 +389,73 @@ def test_a_node_whose_shutdown_hangs_still_exits_after_its_grace(domain, shutdow
         assert "stuck: still shutting down 1 s after SIGTERM; exiting now with code 3" in err
     else:
         assert code == 0 and "still shutting down" not in err, err
+
+
+@pytest.mark.graph
+def test_a_stalled_injectors_backlog_does_not_move_the_real_time_base(
+    domain, ros_context, tmp_path
+):
+    """The injector stops (SIGSTOP: starved of CPU) while the supervisor asks for forward for
+    1.5 s and then goes quiet (a teleop killed). Run again, the injector forwards the labels it
+    had queued, 1.5-3 s of sim time old: the real-time sim ignores them as stale (more than
+    watchdog_timeout old), so the base it had stopped stays where it is."""
+    from geometry_msgs.msg import TwistStamped as Label
+    from sensor_msgs.msg import CameraInfo, JointState
+
+    sim = NodeProcess(
+        "hsr_sim",
+        "sim",
+        {"lockstep": False, "image_width": 32, "image_height": 32, "horizon": 100000},
+        domain=domain,
+        log_dir=tmp_path,
+    )
+    injector = NodeProcess("dart_teleop", "injector", {"mode": "none"}, domain=domain,
+                           log_dir=tmp_path)  # fmt: skip
+    probe = SimProbe(ros_context)
+    poses, stamp = [], []
+    probe.subscribe(
+        JointState,
+        names.JOINT_STATES,
+        lambda m: poses.append(dict(zip(m.name, m.position, strict=True))["base_x"]),
+        100,
+    )
+    probe.subscribe(CameraInfo, names.CAMERA_INFO, lambda m: stamp.append(m.header.stamp), 10)
+    labels = probe.node.create_publisher(Label, names.SUPERVISOR_CMD, qos.COMMAND_QOS)
+
+    def supervise(seconds, vx):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if vx is not None:
+                msg = Label()
+                msg.header.stamp, msg.header.frame_id = stamp[-1], "base_footprint"
+                msg.twist.linear.x = vx
+                labels.publish(msg)
+            probe.spin_for(0.1)
+
+    try:
+        probe.wait(
+            lambda: (
+                stamp
+                and labels.get_subscription_count() > 0
+                and probe.node.count_publishers(names.EXECUTED_CMD) > 0
+            ),
+            60,
+            "the graph",
+        )
+        supervise(1.0, 0.2)
+        assert poses[-1] - poses[0] > 0.05, "the base moves while supervised"
+        os.killpg(injector.pid, signal.SIGSTOP)
+        try:
+            supervise(1.5, 0.2)  # queued in the stopped injector
+            supervise(1.5, None)  # the supervisor is gone; the watchdog stops the base
+            still = poses[-1]
+        finally:
+            os.killpg(injector.pid, signal.SIGCONT)
+        supervise(1.5, None)
+        assert max(abs(x - still) for x in poses[-10:]) < 1e-4, (still, poses[-10:])
+        assert sim.wait_for_log("ignored as stale"), sim.log()[-2000:]
+        assert sim.alive() and injector.alive()
+    finally:
+        probe.destroy()
+        codes = [injector.stop(), sim.stop()]
+    assert codes == [0, 0]

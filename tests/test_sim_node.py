@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import TwistStamped
 from rclpy.parameter import Parameter
@@ -55,6 +56,31 @@ def test_lockstep_steps_only_on_the_command_of_the_current_observation(sim):
     assert (sim.stamp[0] * 10**9 + sim.stamp[1]) - (first[0] * 10**9 + first[1]) == 10**8
     sim.command_callback(command(sim, [0.1, 0.0, 0.0], stamp=first))  # an old answer again
     assert sim.observation.step == 1 and sim.ignored_commands == 2
+
+
+def test_real_time_ignores_a_command_stamped_watchdog_timeout_before_the_observation(
+    ros_context,
+):
+    sim = Sim(context=ros_context, parameter_overrides=[
+        Parameter("seed", value=40), Parameter("lockstep", value=False),
+        Parameter("image_width", value=32), Parameter("image_height", value=32)])  # fmt: skip
+    try:
+        sim.step(np.zeros(3))
+        first = sim.stamp  # 0.1 s (the first observation is stamped 0: unstamped)
+        for _ in range(6):  # 0.6 s of sim time on
+            sim.step(np.zeros(3))
+        sim.command_callback(command(sim, [0.1, 0.0, 0.0], stamp=first))  # a backlog's: stale
+        assert not sim.command.any() and sim.ignored_commands == 1
+        sim.command_callback(command(sim, [0.1, 0.0, 0.0]))  # the latest observation's
+        assert sim.command.tolist() == [0.1, 0.0, 0.0]
+        sim.command_callback(command(sim, [0.0, 0.2, 0.0], stamp=(0, 0)))  # unstamped: taken
+        assert sim.command.tolist() == [0.0, 0.2, 0.0] and sim.ignored_commands == 1
+        sim.set_parameters([Parameter("watchdog_timeout", value=1.0)])
+        sim.command_callback(command(sim, [0.1, 0.0, 0.0], stamp=first))  # 0.6 s: within 1.0
+        assert sim.command.tolist() == [0.1, 0.0, 0.0] and sim.ignored_commands == 1
+    finally:
+        sim.env.close()
+        sim.destroy_node()
 
 
 def test_lockstep_labels_steps_once_command_and_label_of_the_observation_came(ros_context):

@@ -16,7 +16,13 @@ lockstep:=true  publish observation k, wait for the command stamped k, step, pub
                 drives and a labeller labels the same states; without the wait a loaded
                 labeller skipped states, so the robot loss depended on the load.
 lockstep:=false step at control_rate_hz on wall time with the latest command; a zero command
-                after watchdog_timeout seconds without a new one.
+                after watchdog_timeout seconds without a new one. A command stamped more
+                than watchdog_timeout of sim time before the latest observation is stale
+                and ignored (counted, logged): a stalled sender's backlog (an injector that
+                did not run for a while forwards every label it had queued) would move the
+                base on what the supervisor asked seconds ago. An unstamped command (0, as
+                `ros2 topic pub` sends; also the stamp of episode 0's first observation) is
+                taken as it comes.
 
 The watchdog in both modes: once no command came for watchdog_timeout seconds (a teleop or
 injector killed, a graph not connected), hsr/episode says so: level WARN (else OK) and a
@@ -243,6 +249,16 @@ class Sim(Node):
             )
             return
         if not self.lockstep:
+            stamp_ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            age = (self.stamp_ns - stamp_ns) * 1e-9
+            timeout = self.get_parameter("watchdog_timeout").value
+            if stamp_ns and age > timeout:  # a stalled sender's backlog (the module doc)
+                self.ignored_commands += 1
+                self.get_logger().warning(
+                    f"command on {self.cmd_topic} stamped {age:.2f} s of sim time before the "
+                    f"latest observation, more than watchdog_timeout ({timeout:g} s): ignored "
+                    "as stale", throttle_duration_sec=1.0)  # fmt: skip
+                return
             self.command, self.command_time = action, time.monotonic()
             return
         held = self.held_since is not None  # nothing of this episode is out yet
