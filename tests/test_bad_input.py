@@ -646,7 +646,7 @@ def test_the_recorder_names_a_camera_info_that_does_not_match_its_images_as_they
     from sensor_msgs.msg import CameraInfo
 
     from dart_interface.qos import LATCHED_QOS, LOCKSTEP_QOS
-    from dart_interface.status import EpisodeStatus
+    from dart_interface.status import EpisodeStatus, RecorderStatus
 
     data = tmp_path / "data"
     recorder = NodeProcess("dart_teleop", "recorder", {"data_dir": str(data), "session": "s"},
@@ -657,9 +657,21 @@ def test_the_recorder_names_a_camera_info_that_does_not_match_its_images_as_they
     status = node.create_publisher(DiagnosticStatus, "hsr/episode", LATCHED_QOS)
     image = node.create_publisher(Image, "hsr/head_camera/image_raw", LOCKSTEP_QOS)
     info = node.create_publisher(CameraInfo, "hsr/head_camera/camera_info", LOCKSTEP_QOS)
+    # Both sides matched: DDS matches writer and reader separately, and a sample sent before
+    # the recorder's reader knows the writer is lost to it (the first pair was, once, in CI).
+    heard = []
+    node.create_subscription(
+        DiagnosticStatus,
+        "dart/recorder/status",
+        lambda m: heard.append(RecorderStatus.from_msg(m)),
+        LATCHED_QOS,
+    )
+    topics = ("/hsr/episode", "/hsr/head_camera/image_raw", "/hsr/head_camera/camera_info")
     try:
         deadline = time.monotonic() + 30
-        while min(p.get_subscription_count() for p in (status, image, info)) < 1:
+        while min(p.get_subscription_count() for p in (status, image, info)) < 1 or not (
+            heard and all(heard[-1].matched.get(t, 0) >= 1 for t in topics)
+        ):
             assert time.monotonic() < deadline, recorder.log()
             executor.spin_once(timeout_sec=0.1)
         for k, (height, width) in enumerate([(480, 640), (480, 640), (4, 6)]):
