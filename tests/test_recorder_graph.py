@@ -303,6 +303,7 @@ def test_a_stop_records_what_was_delivered_before_it(domain, ros_context, tmp_pa
         drive = probe.drive_recording()
         probe.reset()
         probe.feed_labels(drive, steps=2)
+        before = max(probe.images)  # the last observation out before the stall
         os.killpg(nodes[0].pid, signal.SIGSTOP)
         try:
             probe.feed_labels(drive, steps=8)
@@ -313,7 +314,11 @@ def test_a_stop_records_what_was_delivered_before_it(domain, ros_context, tmp_pa
             os.killpg(nodes[0].pid, signal.SIGCONT)
         assert nodes[0].process.wait(timeout=30) == 0, nodes[0].log()
         assert nodes[0].wait_for_log("while draining after the stop signal"), nodes[0].log()
-        sent = sorted(sec * 10**9 + nanosec for sec, nanosec in probe.images)
+        # The observations sent while the recorder was stopped (the earlier ones can be lost
+        # to the start-up race every test of this file allows for: sent before its reader
+        # matched the sim's writer; CI lost the reset's once).
+        stalled = sorted(sec * 10**9 + nanosec for sec, nanosec in probe.images
+                         if (sec, nanosec) > before)  # fmt: skip
     finally:
         probe.destroy()
         for node in nodes:
@@ -321,11 +326,11 @@ def test_a_stop_records_what_was_delivered_before_it(domain, ros_context, tmp_pa
     (entry,) = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
     assert entry["status"] == "complete"
     bag = read_episode(data / "s" / "episode_0000")
-    images = [stamp(m) for m in bag["/hsr/head_camera/image_raw"]]
-    assert images == sent, (len(images), len(sent))  # 11: the reset's and 10 steps'
+    images = {stamp(m) for m in bag["/hsr/head_camera/image_raw"]}
+    assert len(stalled) >= 8 and set(stalled) <= images, (len(images), stalled)
     labels = {stamp(m) for m in bag["/dart/supervisor/cmd_vel"]}
-    assert labels == set(sent[:-1])  # every observation answered but the last
-    assert entry["counts"]["/hsr/head_camera/image_raw"] == len(sent)
+    assert set(stalled[:-1]) <= labels  # every one answered but the last
+    assert entry["counts"]["/hsr/head_camera/image_raw"] == len(images)
 
 
 def test_more_cameras_are_recorded_beside_the_head_camera(domain, ros_context, tmp_path):
