@@ -24,6 +24,7 @@ import time
 import numpy as np
 import pytest
 from geometry_msgs.msg import TwistStamped
+from sensor_msgs.msg import CameraInfo, JointState
 
 from dart_bringup.graphs import STOP_FIRST, SessionSpec, session_graph
 from dart_bringup.launch import Graph, NodeProcess, NodeSpec, restart_decision
@@ -399,8 +400,6 @@ def test_a_stalled_injectors_backlog_does_not_move_the_real_time_base(
     1.5 s and then goes quiet (a teleop killed). Run again, the injector forwards the labels it
     had queued, 1.5-3 s of sim time old: the real-time sim ignores them as stale (more than
     watchdog_timeout old), so the base it had stopped stays where it is."""
-    from geometry_msgs.msg import TwistStamped as Label
-    from sensor_msgs.msg import CameraInfo, JointState
 
     sim = NodeProcess(
         "hsr_sim",
@@ -420,13 +419,13 @@ def test_a_stalled_injectors_backlog_does_not_move_the_real_time_base(
         100,
     )
     probe.subscribe(CameraInfo, names.CAMERA_INFO, lambda m: stamp.append(m.header.stamp), 10)
-    labels = probe.node.create_publisher(Label, names.SUPERVISOR_CMD, qos.COMMAND_QOS)
+    labels = probe.node.create_publisher(TwistStamped, names.SUPERVISOR_CMD, qos.COMMAND_QOS)
 
     def supervise(seconds, vx):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             if vx is not None:
-                msg = Label()
+                msg = TwistStamped()
                 msg.header.stamp, msg.header.frame_id = stamp[-1], "base_footprint"
                 msg.twist.linear.x = vx
                 labels.publish(msg)

@@ -266,6 +266,19 @@ def test_recording_stops_cleanly_when_disk_space_runs_low(domain, ros_context, t
     assert len(images) == entry["counts"]["/hsr/head_camera/image_raw"] >= 1
 
 
+def stop_all(probe, nodes) -> None:
+    probe.destroy()
+    for node in nodes:
+        node.stop()
+
+
+def only_episode(session: Path) -> dict:
+    """The manifest record of a session's one episode, which closed cleanly."""
+    (entry,) = json.loads((session / "manifest.json").read_text())["episodes"]
+    assert entry["status"] == "complete", entry
+    return entry
+
+
 def test_sigterm_closes_the_open_bag_cleanly(domain, ros_context, tmp_path):
     data = tmp_path / "data"
     params = {"data_dir": str(data), "session": "s"}
@@ -279,11 +292,8 @@ def test_sigterm_closes_the_open_bag_cleanly(domain, ros_context, tmp_path):
         os.kill(recorder.pid, signal.SIGTERM)  # mid-episode
         assert recorder.wait(timeout=20) == 0, nodes[0].log()
     finally:
-        probe.destroy()
-        for node in nodes:
-            node.stop()
-    (entry,) = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
-    assert entry["status"] == "complete"
+        stop_all(probe, nodes)
+    entry = only_episode(data / "s")
     assert (data / "s" / "episode_0000" / "metadata.yaml").is_file()
     images = read_episode(data / "s" / "episode_0000")["/hsr/head_camera/image_raw"]
     # What reached the recorder before the signal (test_a_stop_records_what_was_delivered...).
@@ -320,11 +330,8 @@ def test_a_stop_records_what_was_delivered_before_it(domain, ros_context, tmp_pa
         stalled = sorted(sec * 10**9 + nanosec for sec, nanosec in probe.images
                          if (sec, nanosec) > before)  # fmt: skip
     finally:
-        probe.destroy()
-        for node in nodes:
-            node.stop()
-    (entry,) = json.loads((data / "s" / "manifest.json").read_text())["episodes"]
-    assert entry["status"] == "complete"
+        stop_all(probe, nodes)
+    entry = only_episode(data / "s")
     bag = read_episode(data / "s" / "episode_0000")
     images = {stamp(m) for m in bag["/hsr/head_camera/image_raw"]}
     assert len(stalled) >= 8 and set(stalled) <= images, (len(images), stalled)
