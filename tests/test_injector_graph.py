@@ -1,6 +1,8 @@
 """The injector as a separate `ros2 run` process, over real DDS on a domain of its own."""
 
+import os
 import re
+import signal
 import subprocess
 
 import numpy as np
@@ -133,6 +135,49 @@ def test_dagger_executes_supervisor_or_robot_paired_by_stamp(domain, probe, tmp_
         assert probe.spin_until(lambda: key in probe.executed, 5)
         np.testing.assert_allclose(probe.executed[key][0], lonely)
         assert "no robot command for the label" in node.log()
+    assert node.returncode == 0, node.log()
+
+
+def test_dagger_uses_a_robot_command_that_came_while_the_injector_ran_late(domain, probe, tmp_path):
+    """beta 0: the robot's command is executed. The injector has taken in a label and is then
+    stopped (SIGSTOP: starved of CPU) past robot_timeout while the robot's command for it
+    comes. When it runs again its timeout check (a timer: rclpy runs them before
+    subscriptions) finds the time up first; the robot's command is still used (Deadline).
+    Before, the supervisor's label was executed and the robot's command thrown away."""
+    params = {"mode": "dagger", "beta": 0.0, "robot_timeout": 0.3}
+    with NodeProcess("dart_teleop", "injector", params, domain=domain, log_dir=tmp_path) as node:
+        robot_pub = probe.node.create_publisher(TwistStamped, ROBOT_CMD, COMMAND_QOS)
+        probe.wait_for_injector()
+        assert probe.spin_until(lambda: robot_pub.get_subscription_count() > 0, 10)
+        label, robot = np.array([0.05, 0.0, 0.0]), np.array([-0.04, 0.02, 0.1])
+
+        def send_robot(key):
+            robot_msg = TwistStamped()
+            action_to_twist(robot, robot_msg.twist)
+            robot_msg.header.stamp.sec, robot_msg.header.stamp.nanosec = key
+            robot_pub.publish(robot_msg)
+
+        # First a label answered at once, until the injector has matched the robot's writer
+        # (its side of discovery; a command sent before is never delivered).
+        for _ in range(20):
+            key = probe.send(label)
+            send_robot(key)
+            assert probe.spin_until(lambda k=key: k in probe.executed, 5)
+            if np.allclose(probe.executed[key][0], robot):
+                break
+        assert np.allclose(probe.executed[key][0], robot), node.log()
+        timeouts = node.log().count("no robot command for the label")
+        key = probe.send(label)
+        probe.spin_for(0.15)  # the injector takes the label in and waits for the robot
+        os.killpg(node.pid, signal.SIGSTOP)
+        try:
+            send_robot(key)
+            probe.spin_for(1.0)  # past robot_timeout
+        finally:
+            os.killpg(node.pid, signal.SIGCONT)
+        assert probe.spin_until(lambda: key in probe.executed, 5)
+        np.testing.assert_allclose(probe.executed[key][0], robot)
+        assert node.log().count("no robot command for the label") == timeouts
     assert node.returncode == 0, node.log()
 
 

@@ -181,3 +181,13 @@ def test_a_throttle_lets_each_kind_of_line_through_once_a_period_and_counts_the_
     assert throttle.line(b) == b
     with pytest.raises(ValueError, match="period must be >= 0 s; got -1"):
         Throttle(-1)
+
+
+def test_a_deadline_passes_at_the_check_after_the_one_that_found_the_time_up():
+    from dart_interface.deadline import Deadline
+
+    deadline = Deadline(10.0)
+    assert not deadline.passed(9.9)
+    assert not deadline.passed(12.0)  # a process that ran late: what came meanwhile goes first
+    assert deadline.passed(12.05)
+    assert deadline.passed(13.0)

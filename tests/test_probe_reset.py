@@ -3,6 +3,8 @@ started (EpisodeProbe.reset). A fresh-clone CI run waited out 30 s for an answer
 tried to send ("failed to send response (timeout)"), although the episode had started. The
 sim is stood in for by the reset_server fixture (tests/reset_server.py), over real DDS."""
 
+import time
+
 import pytest
 
 from dart_bringup.probe import EpisodeProbe
@@ -25,5 +27,31 @@ def test_a_reset_whose_answer_is_lost_returns_the_episode_the_sim_announced(
         with pytest.raises(TimeoutError, match=r"waiting for an answer from hsr/reset$"):
             probe.reset(timeout=3)
         assert (reset_server.requests, reset_server.episode) == (3, 1)
+    finally:
+        probe.destroy()
+
+
+def test_a_wait_that_ran_late_takes_in_the_answer_that_came_before_it_gives_up(
+    reset_server, ros_context
+):
+    """The probe's process runs late (here its check sleeps; under load, starved of CPU) past
+    a call's timeout while the answer comes: the wait looks at what has come before it gives
+    up (launch.last_look). Before, it raised TimeoutError with the answer waiting unread."""
+    from std_srvs.srv import Trigger
+
+    probe = EpisodeProbe(ros_context, "late_probe")
+    try:
+        probe.ready(probe.reset_client, 30, settle=True)
+        future = probe.reset_client.call_async(Trigger.Request())
+        checks = []
+
+        def done():
+            if not checks:
+                time.sleep(1.5)  # the answer comes meanwhile; the time is up
+            checks.append(future.done())
+            return future.done()
+
+        probe.wait(done, 1.0, "the answer")
+        assert checks[0] is False and future.result().message == "answered"
     finally:
         probe.destroy()

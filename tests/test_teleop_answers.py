@@ -75,3 +75,27 @@ def test_next_reports_the_episode_when_the_resets_answer_is_lost(reset_server, t
 
     reset_server.behaviour = "answer"  # the node goes on: the next answer is reported as before
     assert press(teleop, "next")[0] == "answered" and reset_server.requests == 4
+
+
+def test_an_answer_that_came_while_the_teleop_ran_late_is_taken_not_timed_out(reset_server, teleop):
+    """The teleop's executor is held (a slow callback; under load, a process starved of CPU)
+    past ANSWER_TIMEOUT while the reset's answer comes. When it runs again its answer check
+    (a timer: rclpy runs them before clients) finds the time up first; the answer is still
+    taken (Deadline). Before, it reported "no answer ... in 4 s" and dropped the answer."""
+    wait_for(teleop.reset_client.service_is_ready, 10)
+    time.sleep(0.5)  # a fresh client's first call can beat the server's match of it
+    held = threading.Event()
+
+    def hold():
+        teleop.destroy_timer(timer)
+        held.set()
+        time.sleep(5.0)  # past ANSWER_TIMEOUT (4 s here)
+
+    timer = teleop.create_timer(0.01, hold)
+    assert held.wait(5)
+    seen = len(teleop.reports)
+    teleop.request_episode_key("next")  # sent from this thread; answered while held
+    wait_for(lambda: len(teleop.reports) > seen, 15)
+    time.sleep(0.5)  # nothing else follows
+    assert teleop.reports[seen:] == [("next", "answered")]
+    assert reset_server.requests == 1 and teleop.pending == []

@@ -95,14 +95,30 @@ def free_domain():
     raise RuntimeError(f"every ROS_DOMAIN_ID in {DOMAIN_IDS} is held by another run")
 
 
+# Callbacks a wait runs, once its time is up, before it says that what it waited for did not
+# come (last_look): 100 idle turns take about 20 ms.
+LAST_LOOK = 100
+
+
 def spin_until(executor, done, timeout: float, period: float = 0.01) -> bool:
     """Spin `executor` until `done()` is true (True) or `timeout` seconds pass (False)."""
     deadline = time.monotonic() + timeout
     while not done():
         if time.monotonic() > deadline:
-            return False
+            return last_look(executor, done)
         executor.spin_once(timeout_sec=period)
     return True
+
+
+def last_look(executor, done) -> bool:
+    """`done()` after running what is ready now, up to LAST_LOOK callbacks. A process that ran
+    late (starved of CPU) past a wait's end has what it waited for delivered but not yet
+    taken in: without this look, the wait would give up on an answer that is there."""
+    for _ in range(LAST_LOOK):
+        if done():
+            return True
+        executor.spin_once(timeout_sec=0)
+    return done()
 
 
 def graph_env(domain: int) -> dict[str, str]:

@@ -30,7 +30,7 @@ from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from dart_bringup.launch import spin_until
+from dart_bringup.launch import last_look, spin_until
 from dart_interface import names, qos
 from dart_interface.messages import action_to_twist, sigma_to_msg, twist_to_action
 from dart_interface.status import (
@@ -88,6 +88,8 @@ class GraphProbe:
             if self.graph is not None:
                 self.graph.check()
             if time.monotonic() > deadline:
+                if last_look(self.executor, done):
+                    return
                 raise TimeoutError(f"timed out after {timeout:.0f}s waiting for {what}")
             self.executor.spin_once(timeout_sec=self.period)
 

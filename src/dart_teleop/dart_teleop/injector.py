@@ -45,6 +45,7 @@ from dart_interface.actions import (
     MAX_LINEAR,
     limits,
 )
+from dart_interface.deadline import Deadline
 from dart_interface.messages import action_to_twist, sigma_from_msg, stamp_key, twist_to_action
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
@@ -104,7 +105,7 @@ class Injector(Node):
         super().__init__("injector", **kwargs)
         self.rejected_labels = 0  # non-finite labels not executed
         self.robot_timeouts = 0  # dagger labels executed without the robot's command
-        self._pending_labels = {}  # dagger: stamp -> (label msg, wall-clock deadline)
+        self._pending_labels = {}  # dagger: stamp -> (label msg, wall-clock Deadline)
         self._robot_cmds = {}  # dagger: stamp -> the robot's action
         self._robot_sub = None
         self._timeout_timer = None
@@ -240,7 +241,7 @@ class Injector(Node):
         if robot is not None:
             self._execute(msg, self._action(label, robot))
             return
-        self._pending_labels[key] = (msg, time.monotonic() + self.robot_timeout)
+        self._pending_labels[key] = (msg, Deadline(time.monotonic() + self.robot_timeout))
         _trim(self._pending_labels)
 
     def robot_callback(self, msg: TwistStamped) -> None:
@@ -263,7 +264,7 @@ class Injector(Node):
     def timeout_callback(self) -> None:
         now = time.monotonic()
         for key, (msg, deadline) in list(self._pending_labels.items()):
-            if deadline <= now:
+            if deadline.passed(now):  # a robot command taken in late is still used
                 del self._pending_labels[key]
                 self.robot_timeouts += 1
                 self.get_logger().warning(

@@ -34,6 +34,7 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from dart_interface import names, qos
+from dart_interface.deadline import Deadline
 from dart_interface.keys import EPISODE_KEYS, check_key
 from dart_interface.messages import command_msg
 from dart_interface.node_main import POLL, run_node
@@ -67,7 +68,7 @@ class _Pending:
     done: object  # what to do with the answer (a response)
     key: str
     prefix: str
-    deadline: float  # time.monotonic()
+    deadline: Deadline  # on time.monotonic()
     episode: int  # the newest episode announced when the call was made (-1: none)
     newer_since: float | None = None  # when a newer episode was first seen
 
@@ -187,7 +188,7 @@ class Teleop(Node):
         episode = self.episode.episode if self.episode is not None else -1
         future = client.call_async(request)
         pending = _Pending(client, future, done, key, prefix,
-                           time.monotonic() + ANSWER_TIMEOUT, episode)  # fmt: skip
+                           Deadline(time.monotonic() + ANSWER_TIMEOUT), episode)  # fmt: skip
         with self._pending_lock:
             self.pending.append(pending)
         future.add_done_callback(lambda f: self._claim(pending) and pending.done(f.result()))
@@ -223,7 +224,7 @@ class Teleop(Node):
                         message = reset_message(episode.episode, episode.seed)
                         p.done(Trigger.Response(success=True, message=message))
                     continue
-            if now >= p.deadline:
+            if p.deadline.passed(now):
                 p.client.remove_pending_request(p.future)
                 if self._claim(p):
                     self._report(p.key, f"{p.prefix}no answer from {p.client.srv_name} in "
