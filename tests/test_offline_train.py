@@ -1,6 +1,8 @@
 """Offline training from a session recorded through the real graph, then read by the trainer."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -276,12 +278,14 @@ def test_trainer_node_publishes_a_sigma_the_injector_applies(
 
 def trainer_watched(params, *, domain, ros_context, log_dir):
     """A trainer node and a probe that collects its statuses (TrainerStatus, in order) and
-    publishes hsr/episode: (trainer, probe, statuses, episode publisher)."""
+    publishes ends on hsr/episode_end as the sim does: (trainer, probe, statuses, end
+    publisher)."""
     from diagnostic_msgs.msg import DiagnosticStatus
 
     from dart_bringup.launch import NodeProcess
     from dart_bringup.probe import GraphProbe
-    from dart_interface.qos import LATCHED_QOS
+    from dart_interface import names
+    from dart_interface.qos import EVENT_LOG_QOS, LATCHED_QOS
     from dart_interface.status import TrainerStatus
 
     trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain, log_dir=log_dir)
@@ -289,7 +293,7 @@ def trainer_watched(params, *, domain, ros_context, log_dir):
     seen = []
     probe.subscribe(DiagnosticStatus, "dart/trainer/status",
                     lambda m: seen.append(TrainerStatus.from_msg(m)), LATCHED_QOS)  # fmt: skip
-    episodes = probe.node.create_publisher(DiagnosticStatus, "hsr/episode", LATCHED_QOS)
+    episodes = probe.node.create_publisher(DiagnosticStatus, names.EPISODE_END, EVENT_LOG_QOS)
     return trainer, probe, seen, episodes
 
 
@@ -322,12 +326,18 @@ def test_trainer_status_tells_a_failed_round_from_a_done_one(
     assert code == 0, trainer.log()
 
 
+def wait_round_one(probe, trainer, seen) -> None:
+    """Until the third end has started round 1 and the round has finished."""
+    assert probe.spin_until(lambda: "3 episodes ended: round 1 started" in trainer.log(), 30)
+    assert probe.spin_until(lambda: seen[-1].state in ("done", "failed"), 240)
+
+
 def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_crash(
     session, tmp_path, domain, ros_context
 ):
-    """train_after [3]: two episodes end, the trainer is SIGKILLed and started again; the
-    latched status of episode 1 comes again (not counted twice) and episode 2's end is the
-    third: round 1 starts. (Before, the count started again at 0: no round.)"""
+    """train_after [3]: two episodes end, the trainer is SIGKILLed and started again; both
+    ends come again on hsr/episode_end (not counted twice) and episode 2's end is the third:
+    round 1 starts. (Before, the count started again at 0: no round.)"""
     from dart_bringup.launch import NodeProcess
     from dart_interface.status import EpisodeStatus
 
@@ -352,17 +362,52 @@ def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_
                               log_dir=tmp_path, append=True)  # fmt: skip
         assert probe.spin_until(lambda: "2 episodes had ended" in trainer.log(), 30), trainer.log()
         assert probe.spin_until(lambda: episodes.get_subscription_count(), 30)
-        probe.spin_for(1.0)  # the latched episode 1 reaches it again
+        probe.spin_for(1.0)  # the ends of episodes 0 and 1 reach it again
         assert not [s for s in seen if s.round >= 1], seen
         episodes.publish(EpisodeStatus(2, 7, 2, done=True).to_msg())
         assert probe.spin_until(lambda: any(s.round == 1 for s in seen), 30), trainer.log()
-        assert probe.spin_until(lambda: "3 episodes ended: round 1 started" in trainer.log(), 30)
-        assert probe.spin_until(lambda: seen[-1].state in ("done", "failed"), 240)
+        wait_round_one(probe, trainer, seen)
     finally:
         probe.destroy()
         code = trainer.stop()
     assert code == 0, trainer.log()
     assert json.loads(ended.read_text()) == {"ended": [0, 1, 2]}
+
+
+def test_a_trainer_that_ran_late_counts_every_end(session, tmp_path, domain, ros_context):
+    """train_after [3]: episode 0 ends; then the trainer is stopped (SIGSTOP: starved of CPU)
+    while episodes 1 and 2 end: it counts both when it runs again, and round 1 starts. On
+    the latched hsr/episode (a writer of depth 1), where it counted ends before, it got the
+    newest status only: the count was 2 and no round began."""
+    from dart_interface.status import EpisodeStatus
+
+    params = {"sessions": [str(session)], "out_dir": str(tmp_path / "runs"),
+              "heldout_fraction": 0.25, "epochs": 1, "train_after": [3]}  # fmt: skip
+    watched = trainer_watched(params, domain=domain, ros_context=ros_context, log_dir=tmp_path)
+    trainer, probe, seen, episodes = watched
+    ended = tmp_path / "runs" / "episodes_ended.json"
+
+    def kept():
+        return json.loads(ended.read_text())["ended"] if ended.exists() else []
+
+    try:
+        assert probe.spin_until(lambda: seen and episodes.get_subscription_count(), 30)
+        episodes.publish(EpisodeStatus(0, 5, 0, step=5, done=True).to_msg())
+        assert probe.spin_until(lambda: kept() == [0], 20), trainer.log()
+        os.killpg(trainer.pid, signal.SIGSTOP)
+        try:
+            for episode in (1, 2):
+                end = 5 * episode + 5
+                episodes.publish(EpisodeStatus(episode, end, end - 5, step=5, done=True).to_msg())
+                probe.spin_for(0.2)
+        finally:
+            os.killpg(trainer.pid, signal.SIGCONT)
+        assert probe.spin_until(lambda: kept() == [0, 1, 2], 20), (kept(), trainer.log())
+        wait_round_one(probe, trainer, seen)
+    finally:
+        probe.destroy()
+        code = trainer.stop()
+    assert code == 0, trainer.log()
 
 
 def test_a_train_after_count_file_that_is_not_one_is_named_and_the_count_starts_at_0(

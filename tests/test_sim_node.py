@@ -198,6 +198,16 @@ def test_lockstep_observations_are_kept_for_100_steps_real_time_for_the_last_10(
         real_time.destroy_node()
 
 
+def end_reader(reader: subprocess.Popen) -> None:
+    """Continue a starved reader (it may be stopped) and end it."""
+    reader.send_signal(signal.SIGCONT)
+    reader.terminate()
+    try:
+        reader.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        reader.kill()
+
+
 # A reader in a process of its own, which the test starves (SIGSTOP) while the sim runs on.
 READER = """
 import signal, sys, rclpy
@@ -214,6 +224,72 @@ signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 while True:
     rclpy.spin_once(node, timeout_sec=0.1)
 """
+
+
+# A reader of hsr/episode_end (and of the latched hsr/episode, for comparison) in a process
+# of its own, which the test starves.
+END_READER = """
+import signal, sys, rclpy
+from rclpy.signals import SignalHandlerOptions
+from diagnostic_msgs.msg import DiagnosticStatus
+from dart_interface import names, qos
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+node = rclpy.create_node("starved_end_reader")
+out = open(sys.argv[1], "a", buffering=1)
+def log(topic):
+    def write(m):
+        v = {kv.key: kv.value for kv in m.values}
+        out.write(f"{topic} {v['episode']} {v['done']} {v['success']}\\n")
+    return write
+node.create_subscription(DiagnosticStatus, names.EPISODE_END, log("end"), qos.EVENT_LOG_QOS)
+node.create_subscription(DiagnosticStatus, names.EPISODE, log("status"), qos.LATCHED_QOS)
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+while True:
+    rclpy.spin_once(node, timeout_sec=0.1)
+"""
+
+
+@pytest.mark.graph
+def test_a_starved_reader_gets_every_episode_end(domain, ros_context, tmp_path):
+    """Four episodes end while a reader is stopped (SIGSTOP: starved of CPU). On
+    hsr/episode_end it still gets each one's final status. On the latched hsr/episode (a
+    writer of depth 1) it got the newest status only, so a counter of ends there missed
+    them (the trainer's train_after, the session's --episodes)."""
+    lines = tmp_path / "ends.txt"
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+    reader = subprocess.Popen([sys.executable, "-c", END_READER, str(lines)], env=env)
+    params = {"lockstep": True, "horizon": 3, "autostart": False}
+    try:
+        with NodeProcess("hsr_sim", "sim", params, domain=domain, log_dir=tmp_path):
+            probe = SimProbe(ros_context)
+            try:
+                drive = probe.node.create_publisher(TwistStamped, names.EXECUTED_CMD, 10)
+                probe.wait(lambda: probe.node.count_subscribers(names.EPISODE_END) >= 2, 30,
+                           "the reader and the probe to listen to hsr/episode_end")  # fmt: skip
+                probe.spin_for(1.0)  # their matching follows discovery within moments
+                answered = set()
+                reader.send_signal(signal.SIGSTOP)
+                for episode in range(4):
+                    probe.reset()
+                    while episode not in probe.ends:
+                        answer_clock(probe, drive, answered, steps=1)
+                probe.reset()  # episode 4 begins: the newest status is no end
+                probe.spin_for(0.5)
+                reader.send_signal(signal.SIGCONT)
+
+                def heard(topic):
+                    text = lines.read_text() if lines.exists() else ""
+                    return [tuple(line.split()[1:]) for line in text.splitlines()
+                            if line.split()[0] == topic]  # fmt: skip
+
+                expected = [(str(e), "true", str(probe.ends[e].success).lower())
+                            for e in range(4)]  # fmt: skip
+                probe.spin_until(lambda: heard("end") == expected, 10)
+            finally:
+                probe.destroy()
+    finally:
+        end_reader(reader)
+    assert heard("end") == expected  # (on hsr/episode, measured: none of the 4 ends came)
 
 
 def answer_clock(probe, publisher, answered: set, steps: int, timeout: float = 60.0) -> None:
@@ -273,11 +349,6 @@ def test_a_starved_reader_gets_every_lockstep_image(domain, ros_context, tmp_pat
             finally:
                 probe.destroy()
     finally:
-        reader.send_signal(signal.SIGCONT)
-        reader.terminate()
-        try:
-            reader.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            reader.kill()
+        end_reader(reader)
     assert len(sent) == 61  # the first observation and 60 steps
     assert sorted(sent - received()) == []

@@ -139,14 +139,20 @@ class EpisodeProbe(GraphProbe):
     def __init__(self, context, name: str, *, graph=None):
         super().__init__(context, name, graph=graph)
         self.statuses = {}  # sim episode -> its latest EpisodeStatus
+        self.ends = {}  # sim episode -> its final status, from hsr/episode_end (none missed)
         self.recorder = RecorderStatus()  # the latest dart/recorder/status
         self.subscribe(DiagnosticStatus, names.EPISODE, self._episode, qos.LATCHED_QOS)
+        self.subscribe(DiagnosticStatus, names.EPISODE_END, self._end, qos.EVENT_LOG_QOS)
         self.subscribe(DiagnosticStatus, names.RECORDER_STATUS, self._recorder, qos.LATCHED_QOS)
         self.reset_client = self.node.create_client(Trigger, names.RESET)
 
     def _episode(self, msg) -> None:
         status = EpisodeStatus.from_msg(msg)
         self.statuses[status.episode] = status
+
+    def _end(self, msg) -> None:
+        status = EpisodeStatus.from_msg(msg)
+        self.ends[status.episode] = status
 
     def _recorder(self, msg) -> None:
         self.recorder = RecorderStatus.from_msg(msg)
@@ -202,13 +208,13 @@ class EpisodeProbe(GraphProbe):
 
         def done():
             status = self.statuses.get(episode)
-            return status is not None and status.done
+            return episode in self.ends or (status is not None and status.done)
 
         try:
             self.wait(done, timeout, f"episode {episode} to end")
         except TimeoutError as err:
             raise TimeoutError(f"{err}; last status {self.statuses.get(episode)}") from None
-        return self.statuses[episode]
+        return self.ends.get(episode) or self.statuses[episode]
 
 
 class SimProbe(EpisodeProbe):

@@ -337,10 +337,12 @@ class Monitor:
 
     def poll(self) -> None:
         driver = self.driver
-        for episode, status in sorted(driver.statuses.items()):
-            if status.done and episode not in self.reported:
+        # hsr/episode_end, not hsr/episode: a session that ran late (starved of CPU) while
+        # one episode ended and the next began got only the newer status there.
+        for episode, status in sorted(driver.ends.items()):
+            if episode not in self.reported:
                 self.reported.add(episode)
-                wins = sum(driver.statuses[e].success for e in self.reported)
+                wins = sum(driver.ends[e].success for e in self.reported)
                 say(f"episode {episode} (seed {status.seed}) "
                     f"{'success' if status.success else 'failed: ' + status.message} in "
                     f"{status.step} steps; success so far {wins}/{len(self.reported)}")  # fmt: skip

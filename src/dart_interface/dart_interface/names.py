@@ -13,6 +13,7 @@ CAMERA_INFO = "hsr/head_camera/camera_info"
 JOINT_STATES = "hsr/joint_states"
 OBJECTS = "hsr/objects"
 EPISODE = "hsr/episode"
+EPISODE_END = "hsr/episode_end"  # each ended episode's final status, kept for late readers
 EXECUTED_CMD = "hsr/cmd_vel"  # the command the robot executes
 SUPERVISOR_CMD = "dart/supervisor/cmd_vel"  # the clean label
 ROBOT_CMD = "dart/robot/cmd_vel"  # the learned policy's command
@@ -39,6 +40,7 @@ __all__ = [
     "CLOCK",
     "CONSOLE_CMD",
     "EPISODE",
+    "EPISODE_END",
     "EXECUTED_CMD",
     "IMAGE",
     "INJECTOR_STATUS",

@@ -2,7 +2,14 @@
 
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["COMMAND_QOS", "LATCHED_EVENTS_QOS", "LATCHED_QOS", "LOCKSTEP_QOS", "SENSOR_QOS"]
+__all__ = [
+    "COMMAND_QOS",
+    "EVENT_LOG_QOS",
+    "LATCHED_EVENTS_QOS",
+    "LATCHED_QOS",
+    "LOCKSTEP_QOS",
+    "SENSOR_QOS",
+]
 
 # Commands and labels: reliable; the depth only absorbs bursts (lockstep never queues more
 # than one).
@@ -30,6 +37,20 @@ LATCHED_QOS = QoSProfile(
 # monitor prints each key result): transient-local like the writer, so a late start still gets
 # the last one, but keep-last 20, so two results published moments apart (a discard's answer,
 # then a pause) both wait for the reader's next spin instead of the second replacing the first.
+# That holds while the reader's process runs; what a stopped one lost in transport comes again
+# only from the writer's history, of depth 1 (see EVENT_LOG_QOS).
 LATCHED_EVENTS_QOS = QoSProfile(
     depth=20, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
+)
+# Events a reader must not miss, one message each (hsr/episode_end), on both sides:
+# transient-local keep-last EVENT_LOG_DEPTH (100). The writer's depth is what counts. A reader
+# stopped (starved of CPU) while the latched writer of depth 1 sent 4 episodes' statuses got
+# only the last, whatever its own depth (1 or 20): what is lost in transport to a stopped
+# reader comes again only from the writer's history. A reader that starts late gets the last
+# 100 events.
+EVENT_LOG_DEPTH = 100
+EVENT_LOG_QOS = QoSProfile(
+    depth=EVENT_LOG_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )

@@ -8,7 +8,7 @@
   pub  dart/trainer/status (DiagnosticStatus, latched)  round, state (training, done,
                                           failed), message and checkpoint: a caller tells a
                                           failed round from a slow one
-  sub  hsr/episode                        counts ended episodes for the `train_after` schedule
+  sub  hsr/episode_end                    counts ended episodes for the `train_after` schedule
 
 A round is dart_trainer.offline.train_round: fit on all but `heldout_fraction` of the
 episodes (stopping early on `val_sessions` when given), Sigma_hat on the held-out ones, scaled
@@ -20,7 +20,8 @@ a relative alpha and the Sigmas so far, and republishes the last round's Sigma, 
 and status (latched: they died with the old process), so that a node that (re)joins gets them.
 The train_after count goes on too: the episodes seen ended are kept in out_dir/episodes_ended.json
 (rewritten atomically at each one), so a respawned trainer neither counts an episode twice
-(the latched status of the last one comes again) nor forgets the ones before its crash.
+(hsr/episode_end gives a reader that joins the last 100 ends again) nor forgets the ones
+before its crash; and it counts those that ended while it was down.
 """
 
 import json
@@ -100,7 +101,7 @@ class Trainer(Node):
         self.create_timer(0.1, self.pending_callback)
         self.create_service(Trigger, names.TRAIN, self.train_callback)
         self.create_subscription(
-            DiagnosticStatus, names.EPISODE, self.episode_callback, qos.LATCHED_QOS
+            DiagnosticStatus, names.EPISODE_END, self.episode_callback, qos.EVENT_LOG_QOS
         )
 
     def _resume_rounds(self) -> None:
@@ -177,7 +178,7 @@ class Trainer(Node):
         try:
             status = EpisodeStatus.from_msg(msg)
         except ValueError as err:
-            if line := self.errors.line(f"ignored a status on {names.EPISODE}: {err}"):
+            if line := self.errors.line(f"ignored a status on {names.EPISODE_END}: {err}"):
                 self.get_logger().error(line)
             return
         if not status.done or status.episode in self.ended:

@@ -6,6 +6,8 @@
   pub  hsr/joint_states              base_x, base_y, base_theta and the held arm/head joints
   pub  hsr/objects                   PoseArray in `world`, goal first (param object_names)
   pub  hsr/episode                   DiagnosticStatus, latched: episode, seed, step, done, ...
+  pub  hsr/episode_end               DiagnosticStatus: each ended episode's final status, once
+                                     (keep-last 100, transient-local: no reader misses one)
   sub  hsr/cmd_vel                   TwistStamped [vx, vy, wz] in the base frame
   sub  dart/supervisor/cmd_vel       TwistStamped, only with lockstep_labels:=true (stamps only)
   srv  hsr/reset                     Trigger: start the next episode (the reply names its seed)
@@ -158,6 +160,8 @@ class Sim(Node):
         self.joints_pub = self.create_publisher(JointState, names.JOINT_STATES, state)
         self.objects_pub = self.create_publisher(PoseArray, names.OBJECTS, state)
         self.episode_pub = self.create_publisher(DiagnosticStatus, names.EPISODE, qos.LATCHED_QOS)
+        self.end_pub = self.create_publisher(DiagnosticStatus, names.EPISODE_END,
+                                             qos.EVENT_LOG_QOS)  # fmt: skip
         command_sub = self.create_subscription(
             TwistStamped, names.EXECUTED_CMD, self.command_callback, qos.COMMAND_QOS
         )
@@ -331,6 +335,8 @@ class Sim(Node):
                 f"episode {self.episode} seed {self.seed}: {outcome} at step {self.info['step']}"
             )
         self.publish_observation()
+        if not self.running:  # its final status once more, where no reader misses it
+            self.end_pub.publish(self._status().to_msg())
 
     # --- publishing -----------------------------------------------------------------------
     def publish_observation(self, resend: bool = False) -> None:

@@ -24,7 +24,8 @@ ones sent before a key-up would move the robot again after the stop.) Episode ke
 n/d/p, gamepad buttons) go to dart/operator/key, which the teleop carries out whatever its
 source. With several pages open, the one that started moving last drives.
 
-  sub  hsr/head_camera/image_raw, hsr/episode, dart/supervisor/cmd_vel, hsr/cmd_vel, dart/sigma,
+  sub  hsr/head_camera/image_raw, hsr/episode, hsr/episode_end, dart/supervisor/cmd_vel,
+       hsr/cmd_vel, dart/sigma,
        dart/{recorder,teleop,injector,trainer}/status
   pub  dart/console/cmd   (TwistStamped)  the browser operator's command (read by the console
                                           source)
@@ -325,6 +326,9 @@ class ConsoleNode(Node):
         ):
             self.create_subscription(DiagnosticStatus, topic, self._status(topic, parse, attr),
                                      qos.LATCHED_QOS)  # fmt: skip
+        # Every end, whatever hsr/episode this node missed while it ran late.
+        self.create_subscription(DiagnosticStatus, names.EPISODE_END, self._end,
+                                 qos.EVENT_LOG_QOS)  # fmt: skip
         self._wake = self.create_guard_condition(self._flush)
         self.create_timer(COMMAND_PERIOD, self._tick)
         self.create_timer(STATE_PERIOD, self._push_state)
@@ -429,11 +433,19 @@ class ConsoleNode(Node):
                 self._refuse(topic, str(err))
                 return
             self.problems.pop(topic, None)
-            if attr == "episode":
-                e = self.episode
+            if attr == "episode" and not self.outcomes.get(self.episode.episode, (False,))[0]:
+                e = self.episode  # (an end heard on hsr/episode_end stays)
                 self.outcomes[e.episode] = (e.done, e.success)
 
         return callback
+
+    def _end(self, msg) -> None:
+        try:
+            status = EpisodeStatus.from_msg(msg)
+        except ValueError as err:
+            self._refuse(names.EPISODE_END, str(err))
+            return
+        self.outcomes[status.episode] = (True, status.success)
 
     def _refuse(self, topic: str, why: str) -> None:
         self.problems[topic] = why
