@@ -15,7 +15,7 @@ from rclpy.task import Future
 from std_srvs.srv import Trigger
 
 from dart_interface import names, qos
-from dart_interface.status import EpisodeStatus
+from dart_interface.status import EpisodeStatus, reset_message
 
 __all__ = ["ResetServer"]
 
@@ -33,6 +33,7 @@ class ResetServer:
         self.node.create_service(Trigger, names.RESET, self._reset,
                                  callback_group=ReentrantCallbackGroup())  # fmt: skip
         self.behaviour, self.episode, self.requests = "answer", -1, 0
+        self.answer = "answered"  # the answer's message; None: the sim's (episode K seed S)
         self.never = Future()  # what a held request waits for: its answer is never sent
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -47,7 +48,8 @@ class ResetServer:
                                    seed=100 + self.episode)  # fmt: skip
             self.episodes.publish(status.to_msg())
         if self.behaviour == "answer":
-            response.success, response.message = True, "answered"
+            message = self.answer or reset_message(self.episode, 100 + self.episode)
+            response.success, response.message = True, message
             return response
         await self.never  # the client never sees an answer, as when Fast DDS drops it
 

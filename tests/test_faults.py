@@ -101,10 +101,12 @@ def steps(start_ns: int, end_ns: int) -> float:
     return (end_ns - start_ns) * RATE * 1e-9
 
 
-def stall(probe, episode):
-    """The first hsr/episode of `episode` with the watchdog's warning, and its stamp."""
+def stall(probe, episode, after: int = -1):
+    """The first hsr/episode of `episode` stamped after `after` with the watchdog's warning,
+    and its stamp."""
     for status in probe.episodes:
-        if status["episode"] == str(episode) and status["message"].startswith(STALL):
+        if (status["episode"] == str(episode) and int(status["stamp"]) > after
+                and status["message"].startswith(STALL)):  # fmt: skip
             return status, int(status["stamp"])
     return None
 
@@ -174,10 +176,12 @@ def test_sigkilled_nodes_stop_the_base_rejoin_and_the_recorder_repairs(ros_conte
         # Driven (the sim may match the injector's commands some steps after the probe does).
         probe.wait(lambda: moving(probe) and running(probe, 1, 1)(), 60, "the base to move")
 
-        # The injector dies: the sim holds its last command watchdog_timeout, then stops.
+        # The injector dies: the sim holds its last command watchdog_timeout, then stops. (Its
+        # warning after the kill: under load, commands can stall for 0.5 s before it; CI29.)
+        heard = max(int(status["stamp"]) for status in probe.episodes)
         kill(graph, "injector")
-        probe.wait(lambda: stall(probe, 1) is not None, 60, "the sim's watchdog")
-        warned, tripped = stall(probe, 1)
+        probe.wait(lambda: stall(probe, 1, heard) is not None, 60, "the sim's watchdog")
+        warned, tripped = stall(probe, 1, heard)
         assert warned["message"] == (
             "no command on /hsr/cmd_vel for 0.5 s: the base is stopped (zero command)"
         )

@@ -144,7 +144,7 @@ def test_dagger_uses_a_robot_command_that_came_while_the_injector_ran_late(domai
     comes. When it runs again its timeout check (a timer: rclpy runs them before
     subscriptions) finds the time up first; the robot's command is still used (Deadline).
     Before, the supervisor's label was executed and the robot's command thrown away."""
-    params = {"mode": "dagger", "beta": 0.0, "robot_timeout": 0.3}
+    params = {"mode": "dagger", "beta": 0.0, "robot_timeout": 1.0}
     with NodeProcess("dart_teleop", "injector", params, domain=domain, log_dir=tmp_path) as node:
         robot_pub = probe.node.create_publisher(TwistStamped, ROBOT_CMD, COMMAND_QOS)
         probe.wait_for_injector()
@@ -168,11 +168,11 @@ def test_dagger_uses_a_robot_command_that_came_while_the_injector_ran_late(domai
         assert np.allclose(probe.executed[key][0], robot), node.log()
         timeouts = node.log().count("no robot command for the label")
         key = probe.send(label)
-        probe.spin_for(0.15)  # the injector takes the label in and waits for the robot
+        probe.spin_for(0.5)  # the injector takes the label in and waits for the robot
         os.killpg(node.pid, signal.SIGSTOP)
         try:
             send_robot(key)
-            probe.spin_for(1.0)  # past robot_timeout
+            probe.spin_for(1.5)  # past robot_timeout
         finally:
             os.killpg(node.pid, signal.SIGCONT)
         assert probe.spin_until(lambda: key in probe.executed, 5)

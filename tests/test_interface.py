@@ -75,6 +75,11 @@ def test_recorder_status_round_trips():
     assert RecorderStatus.from_msg(status.to_msg()) == status
     stopped = RecorderStatus({}, stopped="disk space low")
     assert RecorderStatus.from_msg(stopped.to_msg()).stopped == "disk space low"
+    heard = RecorderStatus({"/hsr/episode": 1}, episode=4)
+    assert RecorderStatus.from_msg(heard.to_msg()) == heard  # `episode` is no topic
+    older = heard.to_msg()
+    older.values = [kv for kv in older.values if kv.key != "episode"]  # an older recorder's
+    assert RecorderStatus.from_msg(older).episode == -1
 
 
 def test_the_manifest_has_one_writer_and_one_reader(tmp_path):

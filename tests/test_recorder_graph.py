@@ -131,7 +131,10 @@ def test_sigkilled_recorder_keeps_closed_episodes_and_the_open_one_is_repaired(
 ):
     data = tmp_path / "data"
     params = {"data_dir": str(data), "session": "s", "flush_period": 0.1}
-    nodes = recording_graph(params, {"seed": 30, "horizon": 400}, domain=domain, log_dir=tmp_path)
+    # The sim holds each first observation until the recorder and the probe are matched on
+    # its side: the recorder's own view can come first (a loaded run lost one image of 21).
+    sim = {"seed": 30, "horizon": 400, "wait_for_subscribers": 2}
+    nodes = recording_graph(params, sim, domain=domain, log_dir=tmp_path)
     probe = SimProbe(ros_context)
     try:
         drive = probe.drive_recording()

@@ -256,6 +256,11 @@ def test_a_starved_reader_gets_every_episode_end(domain, ros_context, tmp_path):
     writer of depth 1) it got the newest status only, so a counter of ends there missed
     them (the trainer's train_after, the session's --episodes)."""
     lines = tmp_path / "ends.txt"
+
+    def heard(topic):
+        text = lines.read_text() if lines.exists() else ""
+        return [tuple(line.split()[1:]) for line in text.splitlines() if line.split()[0] == topic]
+
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
     reader = subprocess.Popen([sys.executable, "-c", END_READER, str(lines)], env=env)
     params = {"lockstep": True, "horizon": 3, "autostart": False}
@@ -276,11 +281,6 @@ def test_a_starved_reader_gets_every_episode_end(domain, ros_context, tmp_path):
                 probe.reset()  # episode 4 begins: the newest status is no end
                 probe.spin_for(0.5)
                 reader.send_signal(signal.SIGCONT)
-
-                def heard(topic):
-                    text = lines.read_text() if lines.exists() else ""
-                    return [tuple(line.split()[1:]) for line in text.splitlines()
-                            if line.split()[0] == topic]  # fmt: skip
 
                 expected = [(str(e), "true", str(probe.ends[e].success).lower())
                             for e in range(4)]  # fmt: skip

@@ -8,6 +8,7 @@ import threading
 import time
 
 import pytest
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
@@ -24,7 +25,10 @@ def teleop(ros_context, reset_server, monkeypatch):
     node = Teleop(context=ros_context, parameter_overrides=[Parameter("source", value="joy")])
     node.reports = []  # every (key, result) the node reports on dart/teleop/status
     report = node._report
-    node._report = lambda key, result: (node.reports.append((key, result)), report(key, result))
+    node._report = lambda key, result, **kw: (
+        node.reports.append((key, result)),
+        report(key, result, **kw),
+    )
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
@@ -99,3 +103,52 @@ def test_an_answer_that_came_while_the_teleop_ran_late_is_taken_not_timed_out(re
     time.sleep(0.5)  # nothing else follows
     assert teleop.reports[seen:] == [("next", "answered")]
     assert reset_server.requests == 1 and teleop.pending == []
+
+
+def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode(
+    reset_server, teleop, ros_context
+):
+    """`n` then `d` at once. The recorder discards the episode it heard last, so the discard
+    waits until the recorder's status says it has heard the episode the reset started, not
+    only until the teleop has. The recorder is stood in for (its discard service and status;
+    a real one cannot be made to lag on one topic at will)."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from std_srvs.srv import Trigger
+
+    from dart_interface import names
+    from dart_interface.qos import LATCHED_QOS
+    from dart_interface.status import RecorderStatus
+
+    recorder = rclpy.create_node("recorder", context=ros_context)
+    status = recorder.create_publisher(DiagnosticStatus, names.RECORDER_STATUS, LATCHED_QOS)
+    discards = []
+
+    def discard(request, response):
+        discards.append(time.monotonic())
+        response.success, response.message = True, "moved to discarded/episode_0001"
+        return response
+
+    recorder.create_service(Trigger, names.RECORDER_DISCARD, discard)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(recorder)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        status.publish(RecorderStatus(episode=-1).to_msg())  # it has heard no episode yet
+        wait_for(lambda: teleop.recorder_episode == -1, 10)
+        wait_for(lambda: teleop.reset_client.service_is_ready()
+                 and teleop.discard_client.service_is_ready(), 10)  # fmt: skip
+        time.sleep(0.5)  # a fresh client's first call can beat the server's match of it
+        reset_server.answer = None  # as the sim answers: "episode 0 seed 100"
+        teleop.request_episode_key("next")
+        teleop.request_episode_key("discard")
+        wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
+        time.sleep(0.8)  # the teleop has heard episode 0 start; the recorder has not
+        assert discards == []
+        status.publish(RecorderStatus(episode=0).to_msg())
+        wait_for(lambda: discards, 5)
+    finally:
+        executor.shutdown(timeout_sec=5)
+        thread.join(5)
+        recorder.destroy_node()
+    assert teleop.reports[0] == ("discard", "waits for next to be done")

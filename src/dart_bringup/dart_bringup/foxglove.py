@@ -39,7 +39,7 @@ from dart_bringup.ros2cli.graph import CliError, message_class
 from dart_interface import names
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
-from dart_interface.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
+from dart_interface.qos import COMMAND_QOS, EVENT_LOG_QOS, LATCHED_QOS, SENSOR_QOS
 
 DEFAULT_PORT = 8765
 STATUS = "diagnostic_msgs/msg/DiagnosticStatus"
@@ -64,6 +64,7 @@ CONTRACT = {
     names.TRAINER_STATUS: (STATUS, LATCHED_QOS),
     names.TELEOP_STATUS: (STATUS, LATCHED_QOS),
     names.INJECTOR_STATUS: (STATUS, LATCHED_QOS),
+    names.EPISODE_END: (STATUS, EVENT_LOG_QOS),  # each end as it comes
 }
 
 PARAMS = (

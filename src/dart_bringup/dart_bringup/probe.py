@@ -282,11 +282,16 @@ class SimProbe(EpisodeProbe):
         return drive
 
     def wait_episode_done(self, episode: int, timeout: float = 120.0) -> dict:
-        """As wait_done, but the status as the dict of strings the sim sent."""
+        """As wait_done, but the final hsr/episode status as the dict of strings the sim sent
+        (waited for too: wait_done may have heard the end on hsr/episode_end first)."""
+
+        def sent():
+            wanted = (str(episode), "true")
+            return next((e for e in self.episodes if (e["episode"], e["done"]) == wanted), None)
+
         self.wait_done(episode, timeout)
-        return next(
-            e for e in self.episodes if e["episode"] == str(episode) and e["done"] == "true"
-        )
+        self.wait(lambda: sent() is not None, timeout, f"episode {episode}'s last hsr/episode")
+        return sent()
 
     def feed_labels(self, publisher, steps: int, timeout: float = 30.0) -> None:
         """Act as the teleop: answer `steps` new observations with a small forward label.

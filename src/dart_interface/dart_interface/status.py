@@ -118,7 +118,8 @@ class RecorderStatus:
     what it could not record so far.
 
     On the wire, topic keys are resolved names (they start with `/`); `paused` is
-    `true`/`false`; each drop count is `drops/<kind>`.
+    `true`/`false`; each drop count is `drops/<kind>`; `episode` is the sim's episode of the
+    latest hsr/episode status taken in (-1: none yet; absent from older recorders).
     """
 
     matched: dict = field(default_factory=dict)  # resolved topic -> matched publishers
@@ -128,6 +129,7 @@ class RecorderStatus:
     # unassigned (no stamp), paused (not written while paused), unmatched (observations or
     # commands without their partner, in closed episodes)
     drops: dict = field(default_factory=dict)
+    episode: int = -1  # the sim's episode it heard last: a discard now goes to that one
 
     @property
     def message(self) -> str:
@@ -141,6 +143,7 @@ class RecorderStatus:
         msg = DiagnosticStatus(name="recorder", message=self.message)
         msg.values = [KeyValue(key=t, value=str(n)) for t, n in self.matched.items()]
         msg.values.append(KeyValue(key="paused", value=_text(self.paused)))
+        msg.values.append(KeyValue(key="episode", value=str(self.episode)))
         msg.values += [KeyValue(key=f"drops/{k}", value=str(n)) for k, n in self.drops.items()]
         return msg
 
@@ -160,10 +163,10 @@ class RecorderStatus:
                 ) from None
             if key.startswith("drops/"):
                 drops[key[len("drops/") :]] = number
-            else:
+            elif key != "episode":
                 matched[key] = number
         stopped = None if msg.message in ("recording", "paused") else msg.message
-        return cls(matched, stopped, paused, drops)
+        return cls(matched, stopped, paused, drops, int(values.get("episode", -1)))
 
 
 TRAINER_STATES = ("idle", "training", "done", "failed")

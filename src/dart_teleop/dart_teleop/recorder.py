@@ -173,6 +173,7 @@ class Recorder(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, names.RECORDER_STATUS,
                                                 LATCHED_QOS)  # fmt: skip
         self.last_status = None  # the RecorderStatus last published
+        self.heard_episode = -1  # the sim episode of the latest hsr/episode status taken in
         self.publish_status()
         self.injector_params = self.create_client(GetParameters, "injector/get_parameters")
         self.unasked: list[EpisodeRecord] = []  # opened since the injector last answered
@@ -271,6 +272,11 @@ class Recorder(Node):
         if self.rejoining:
             self._rejoin(status)
         self.router.status(status, data)
+        if status.episode != self.heard_episode:
+            # At once, not at the next status check: a teleop's discard that follows a reset
+            # waits for this (the episode it would discard).
+            self.heard_episode = status.episode
+            self.publish_status()
 
     def _rejoin(self, status: EpisodeStatus) -> None:
         """A resumed recorder's first status: number the sim's episodes on from the session's
@@ -369,6 +375,7 @@ class Recorder(Node):
             self.router.stopped,
             self.router.paused,
             self.drops(),
+            self.heard_episode,
         )  # fmt: skip
         if status != self.last_status:
             self.last_status = status

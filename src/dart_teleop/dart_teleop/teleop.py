@@ -12,12 +12,15 @@ dart/teleop/status: the service's answer, or, when none comes in ANSWER_TIMEOUT 
 came (Fast DDS can drop an answer although the request was carried out). A reset whose answer
 is lost counts once the sim announces the episode it started on hsr/episode (its message
 rebuilt as the sim writes it), so "next" and "discard" report the episode all the same.
+next and discard run one at a time, in order: a key that comes while the one before is under
+way waits for its answers and for the episode it started to be announced (SEQUENCED).
 
   pub  dart/supervisor/cmd_vel (TwistStamped)      the clean label, stamped like its observation
   pub  dart/teleop/status      (DiagnosticStatus)  latched: source, input state, paused, last key
   sub  dart/operator/key       (String)            episode keys from the console (or anyone)
 """
 
+import re
 import sys
 import threading
 import time
@@ -42,6 +45,7 @@ from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.status import (
     LOST_ANSWER_GRACE,
     EpisodeStatus,
+    RecorderStatus,
     TeleopStatus,
     reset_message,
 )
@@ -56,6 +60,14 @@ PARAMS = (
 )  # fmt: skip
 SERVICE_TIMEOUT = 2.0  # s a key waits for its service before it says the service is missing
 ANSWER_TIMEOUT = 10.0  # s a key waits for its service's answer before it says none came
+# Keys that change which episode is current. Read together (a reader that ran late after a
+# stall reads `n` and `d` at once), the discard went to the recorder before the sim had
+# announced the episode the reset started, and the recorder discarded the episode the operator
+# had kept. Each waits for the one before: its last answer, then for this node and the recorder
+# (its status's `episode`, when a recorder runs) to have heard the episode that answer names
+# (at most LOST_ANSWER_GRACE s). pause and quit never wait; quit drops the waiting keys.
+SEQUENCED = ("next", "discard")
+STARTED = re.compile(r"episode (\d+) seed")  # in a reset's answer (status.reset_message)
 
 
 @dataclass(eq=False)  # compared by identity: membership in Teleop.pending is its state
@@ -90,6 +102,9 @@ class Teleop(Node):
         self.episode = None  # the latest EpisodeStatus
         self.pending: list[_Pending] = []  # service calls of keys awaiting their answers
         self._pending_lock = threading.Lock()
+        self._running = None  # the SEQUENCED key under way (its final report ends it)
+        self._queued: list[str] = []  # SEQUENCED keys waiting for it, in order
+        self._started = None  # (episode, give-up time): a reset's episode not yet announced
         self.status = TeleopStatus(source)
         self.pub = self.create_publisher(TwistStamped, names.SUPERVISOR_CMD, qos.COMMAND_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TELEOP_STATUS,
@@ -101,6 +116,9 @@ class Teleop(Node):
                                               f"{values['sim_node']}/set_parameters")  # fmt: skip
         self.create_subscription(String, names.OPERATOR_KEY, self.key_callback, 10)
         self.create_subscription(DiagnosticStatus, names.EPISODE, self.episode_callback,
+                                 qos.LATCHED_QOS)  # fmt: skip
+        self.recorder_episode = None  # the sim episode the recorder heard last (None: no recorder)
+        self.create_subscription(DiagnosticStatus, names.RECORDER_STATUS, self.recorder_callback,
                                  qos.LATCHED_QOS)  # fmt: skip
         self.source = factory(self, self.publish_label)
         self.create_timer(0.2, self.publish_status)
@@ -123,6 +141,17 @@ class Teleop(Node):
         except ValueError as err:
             if line := self.errors.line(f"hsr/episode: {err}"):
                 self.get_logger().error(line)
+            return
+        self._run_queued()  # a key waiting for this episode's announcement
+
+    def recorder_callback(self, msg: DiagnosticStatus) -> None:
+        try:
+            self.recorder_episode = RecorderStatus.from_msg(msg).episode
+        except ValueError as err:
+            if line := self.errors.line(f"{names.RECORDER_STATUS}: {err}"):
+                self.get_logger().error(line)
+            return
+        self._run_queued()  # a key waiting for the recorder to hear the new episode
 
     # --- episode keys ---------------------------------------------------------------------
     def key_callback(self, msg: String) -> None:
@@ -136,6 +165,36 @@ class Teleop(Node):
             self.get_logger().error(f"{origin or 'episode key'}: {err}")
             self._report(key, f"refused: {err}")
             return
+        if key in SEQUENCED:
+            with self._pending_lock:
+                before = self._running or (self._queued[-1] if self._queued else None)
+                if before is not None or self._awaiting():
+                    self._queued.append(key)
+                    waits = True
+                else:
+                    self._running, waits = key, False
+            if waits:
+                self._report(key, f"waits for {before or 'the new episode'} to be done",
+                             ends=False)  # fmt: skip
+                return
+        getattr(self, f"_key_{key}")()
+
+    def _awaiting(self) -> bool:
+        """Whether the episode the last reset started has still to reach this node and the
+        recorder, if one runs: a discard goes to the episode the recorder heard last."""
+        if self._started is None:
+            return False
+        episode, give_up = self._started
+        heard = self.episode is not None and self.episode.episode >= episode
+        recorded = self.recorder_episode is None or self.recorder_episode >= episode
+        return not (heard and recorded) and time.monotonic() < give_up
+
+    def _run_queued(self) -> None:
+        """The first waiting SEQUENCED key, once the one before is done (executor thread)."""
+        with self._pending_lock:
+            if self._running is not None or not self._queued or self._awaiting():
+                return
+            key = self._running = self._queued.pop(0)
         getattr(self, f"_key_{key}")()
 
     def _key_next(self) -> None:
@@ -166,6 +225,10 @@ class Teleop(Node):
                      else "resumed")  # fmt: skip
 
     def _key_quit(self) -> None:
+        with self._pending_lock:
+            dropped, self._queued = self._queued, []
+        for key in dropped:
+            self._report(key, "not carried out: quit came first", ends=False)
         self._close_source()
         self.quit = True
         self._report("quit", "quitting")
@@ -231,6 +294,7 @@ class Teleop(Node):
                                  f"{ANSWER_TIMEOUT:g} s: it may have been carried out (Fast "
                                  "DDS can drop an answer); check before pressing the key "
                                  "again")  # fmt: skip
+        self._run_queued()
 
     def _current_status(self, key: str, result: str) -> TeleopStatus:
         held = getattr(self.source, "held", None)
@@ -239,10 +303,16 @@ class Teleop(Node):
                             self.pub.get_subscription_count(),
                             latched=held is not None and held.latched)  # fmt: skip
 
-    def _report(self, key: str, result: str) -> None:
+    def _report(self, key: str, result: str, *, ends: bool = True) -> None:
+        """Publish a key's result; `ends`: its last (a SEQUENCED key's then lets the next go)."""
         self.get_logger().info(f"{key}: {result}")
         self.status = self._current_status(key, result)
         self.status_pub.publish(self.status.to_msg())
+        with self._pending_lock:
+            if ends and key == self._running:  # its last answer: the next waiting key may go
+                self._running = None
+                if started := STARTED.findall(result):
+                    self._started = (int(started[-1]), time.monotonic() + LOST_ANSWER_GRACE)
 
     def publish_status(self) -> None:
         """On a change of the input, pause or matched listeners (checked every 0.2 s)."""

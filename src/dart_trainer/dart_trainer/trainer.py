@@ -205,6 +205,8 @@ class Trainer(Node):
     def pending_callback(self) -> None:
         if self.pending is None:
             return
+        if self.thread is not None and self.thread.is_alive():
+            return  # a count reached while a round trains (ends heard at once): next round
         waiting, deadline = self.pending
         still = waiting & self._open_bags()
         if still and time.monotonic() < deadline:
