@@ -196,3 +196,25 @@ def test_a_deadline_passes_at_the_check_after_the_one_that_found_the_time_up():
     assert not deadline.passed(12.0)  # a process that ran late: what came meanwhile goes first
     assert deadline.passed(12.05)
     assert deadline.passed(13.0)
+
+
+def test_a_run_clock_leaves_out_the_time_its_process_did_not_run():
+    from dart_interface.deadline import Deadline, RunClock
+
+    wall = [100.0]
+
+    def tick(seconds):
+        wall[0] += seconds
+        return clock.tick()
+
+    clock = RunClock(0.05, clock=lambda: wall[0])  # a stall: a gap over 0.25 s
+    assert clock.tick() == 100.0
+    deadline = Deadline(clock.now() + 1.01)  # due at 101.01 of run time
+    for _ in range(10):
+        assert not deadline.passed(tick(0.05))  # 100.5
+    assert tick(2.0) == pytest.approx(100.55)  # stopped for 2 s: counted as one period
+    assert not deadline.passed(tick(0.2))  # 100.75: a 0.2 s gap is no stall
+    assert not deadline.passed(tick(0.3))  # 100.8: a 0.3 s gap is one
+    # 101.05 finds the time up; the check after it (101.1) passes it
+    assert [deadline.passed(tick(0.05)) for _ in range(6)] == [False] * 5 + [True]
+    assert clock.now() == pytest.approx(101.1)

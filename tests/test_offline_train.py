@@ -285,14 +285,17 @@ def trainer_watched(params, *, domain, ros_context, log_dir):
     from dart_bringup.launch import NodeProcess
     from dart_bringup.probe import GraphProbe
     from dart_interface import names
-    from dart_interface.qos import EVENT_LOG_QOS, LATCHED_QOS
+    from dart_interface.qos import EVENT_LOG_QOS, LATCHED_EVENTS_QOS
     from dart_interface.status import TrainerStatus
 
     trainer = NodeProcess("dart_trainer", "trainer", params, domain=domain, log_dir=log_dir)
     probe = GraphProbe(ros_context, "trainer_probe")
     seen = []
+    # Deep enough for every status: a failed round's "training" and "failed" come moments
+    # apart, and a depth-1 reader kept only the second (once, under load).
     probe.subscribe(DiagnosticStatus, "dart/trainer/status",
-                    lambda m: seen.append(TrainerStatus.from_msg(m)), LATCHED_QOS)  # fmt: skip
+                    lambda m: seen.append(TrainerStatus.from_msg(m)),
+                    LATCHED_EVENTS_QOS)  # fmt: skip
     episodes = probe.node.create_publisher(DiagnosticStatus, names.EPISODE_END, EVENT_LOG_QOS)
     return trainer, probe, seen, episodes
 
@@ -326,18 +329,26 @@ def test_trainer_status_tells_a_failed_round_from_a_done_one(
     assert code == 0, trainer.log()
 
 
+def episodes_in(ended: list) -> list[int]:
+    """The episodes of episodes_ended.json's [episode, seed] pairs."""
+    return [episode for episode, _ in ended]
+
+
 def wait_round_one(probe, trainer, seen) -> None:
     """Until the third end has started round 1 and the round has finished."""
     assert probe.spin_until(lambda: "3 episodes ended: round 1 started" in trainer.log(), 30)
     assert probe.spin_until(lambda: seen[-1].state in ("done", "failed"), 240)
 
 
+@pytest.mark.parametrize("third", [(2, 12), (0, 7)], ids=["same_sim", "resumed_sim"])
 def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_crash(
-    session, tmp_path, domain, ros_context
+    session, tmp_path, domain, ros_context, third
 ):
     """train_after [3]: two episodes end, the trainer is SIGKILLed and started again; both
-    ends come again on hsr/episode_end (not counted twice) and episode 2's end is the third:
-    round 1 starts. (Before, the count started again at 0: no round.)"""
+    ends come again on hsr/episode_end (not counted twice) and the third end starts round 1:
+    episode 2's, or episode 0's of the new sim of a resumed session (its numbers start at 0
+    again, its seeds go on). Before, the count started again at 0 (no round), and later
+    episode numbers alone hid a resumed session's ends (no round)."""
     from dart_bringup.launch import NodeProcess
     from dart_interface.status import EpisodeStatus
 
@@ -353,8 +364,10 @@ def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_
     try:
         assert probe.spin_until(lambda: seen and episodes.get_subscription_count(), 30)
         for episode in (0, 1):
-            episodes.publish(EpisodeStatus(episode, 5 + episode, episode, done=True).to_msg())
-            assert probe.spin_until(lambda e=episode: kept(ended)[-1:] == [e], 20), trainer.log()
+            end = EpisodeStatus(episode, 5 + episode, episode, seed=10 + episode, done=True)
+            episodes.publish(end.to_msg())
+            assert probe.spin_until(lambda e=episode: kept(ended)[-1:] == [[e, 10 + e]], 20), (
+                trainer.log())  # fmt: skip
         trainer.process.kill()
         trainer.process.wait(30)
         seen.clear()
@@ -364,14 +377,14 @@ def test_a_respawned_trainer_counts_train_after_on_from_the_episodes_before_its_
         assert probe.spin_until(lambda: episodes.get_subscription_count(), 30)
         probe.spin_for(1.0)  # the ends of episodes 0 and 1 reach it again
         assert not [s for s in seen if s.round >= 1], seen
-        episodes.publish(EpisodeStatus(2, 7, 2, done=True).to_msg())
+        episodes.publish(EpisodeStatus(third[0], 7, 2, seed=third[1], done=True).to_msg())
         assert probe.spin_until(lambda: any(s.round == 1 for s in seen), 30), trainer.log()
         wait_round_one(probe, trainer, seen)
     finally:
         probe.destroy()
         code = trainer.stop()
     assert code == 0, trainer.log()
-    assert json.loads(ended.read_text()) == {"ended": [0, 1, 2]}
+    assert json.loads(ended.read_text()) == {"ended": sorted([[0, 10], [1, 11], list(third)])}
 
 
 def test_a_trainer_that_ran_late_counts_every_end(session, tmp_path, domain, ros_context):
@@ -393,7 +406,7 @@ def test_a_trainer_that_ran_late_counts_every_end(session, tmp_path, domain, ros
     try:
         assert probe.spin_until(lambda: seen and episodes.get_subscription_count(), 30)
         episodes.publish(EpisodeStatus(0, 5, 0, step=5, done=True).to_msg())
-        assert probe.spin_until(lambda: kept() == [0], 20), trainer.log()
+        assert probe.spin_until(lambda: episodes_in(kept()) == [0], 20), trainer.log()
         os.killpg(trainer.pid, signal.SIGSTOP)
         try:
             for episode in (1, 2):
@@ -402,7 +415,10 @@ def test_a_trainer_that_ran_late_counts_every_end(session, tmp_path, domain, ros
                 probe.spin_for(0.2)
         finally:
             os.killpg(trainer.pid, signal.SIGCONT)
-        assert probe.spin_until(lambda: kept() == [0, 1, 2], 20), (kept(), trainer.log())
+        assert probe.spin_until(lambda: episodes_in(kept()) == [0, 1, 2], 20), (
+            kept(),
+            trainer.log(),
+        )
         wait_round_one(probe, trainer, seen)
     finally:
         probe.destroy()
@@ -428,3 +444,32 @@ def test_a_train_after_count_file_that_is_not_one_is_named_and_the_count_starts_
         probe.destroy()
         code = trainer.stop()
     assert code == 0, trainer.log()
+
+
+def test_a_count_file_of_an_older_trainer_still_counts_its_episodes_once(
+    session, tmp_path, domain, ros_context
+):
+    """episodes_ended.json as older trainers wrote it (bare episode numbers, no seeds): its
+    episodes count, whatever seed their ends come with again, and the next end is the third."""
+    from dart_interface.status import EpisodeStatus
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / "episodes_ended.json").write_text('{"ended": [0, 1]}')
+    params = {"sessions": [str(session)], "out_dir": str(runs), "heldout_fraction": 0.25,
+              "epochs": 1, "train_after": [3]}  # fmt: skip
+    watched = trainer_watched(params, domain=domain, ros_context=ros_context, log_dir=tmp_path)
+    trainer, probe, seen, episodes = watched
+    try:
+        assert probe.spin_until(lambda: "2 episodes had ended" in trainer.log(), 30)
+        assert probe.spin_until(lambda: seen and episodes.get_subscription_count(), 30)
+        episodes.publish(EpisodeStatus(1, 6, 1, seed=11, done=True).to_msg())  # heard again
+        probe.spin_for(1.0)
+        assert not [s for s in seen if s.round >= 1], seen
+        episodes.publish(EpisodeStatus(2, 7, 2, seed=12, done=True).to_msg())
+        wait_round_one(probe, trainer, seen)
+    finally:
+        probe.destroy()
+        code = trainer.stop()
+    assert code == 0, trainer.log()
+    assert json.loads((runs / "episodes_ended.json").read_text()) == {"ended": [0, 1, [2, 12]]}

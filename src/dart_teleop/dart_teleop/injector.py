@@ -45,7 +45,7 @@ from dart_interface.actions import (
     MAX_LINEAR,
     limits,
 )
-from dart_interface.deadline import Deadline
+from dart_interface.deadline import Deadline, RunClock
 from dart_interface.messages import action_to_twist, sigma_from_msg, stamp_key, twist_to_action
 from dart_interface.node_main import run_node
 from dart_interface.params import ParamSpec, declare_parameters
@@ -56,6 +56,7 @@ from dart_teleop.noise import NOISE_MODES, NoiseConfig, make_noise_model
 PENDING_LIMIT = 200  # labels (dagger) or robot commands kept while waiting for their partner
 MATCH_TIMEOUT = 10.0  # s of wall time the first commands wait for wait_for_subscribers
 HOLD_PERIOD = 0.02  # s between checks of the match count while holding
+ROBOT_CHECK = 0.05  # s between checks of the labels waiting for the robot's command
 SIGMA_STD_MAX_FACTOR = 10.0  # the largest std of Sigma on an axis, in actuator limits
 
 
@@ -105,7 +106,8 @@ class Injector(Node):
         super().__init__("injector", **kwargs)
         self.rejected_labels = 0  # non-finite labels not executed
         self.robot_timeouts = 0  # dagger labels executed without the robot's command
-        self._pending_labels = {}  # dagger: stamp -> (label msg, wall-clock Deadline)
+        self._pending_labels = {}  # dagger: stamp -> (label msg, Deadline)
+        self._run_clock = RunClock(ROBOT_CHECK)  # robot_timeout counts while it runs
         self._robot_cmds = {}  # dagger: stamp -> the robot's action
         self._robot_sub = None
         self._timeout_timer = None
@@ -189,7 +191,7 @@ class Injector(Node):
             )
             # Wall clock: in lockstep, sim time stands still while the sim waits for us.
             self._timeout_timer = self.create_timer(
-                0.05, self.timeout_callback, clock=Clock(clock_type=ClockType.STEADY_TIME)
+                ROBOT_CHECK, self.timeout_callback, clock=Clock(clock_type=ClockType.STEADY_TIME)
             )
         elif not wanted and self._robot_sub is not None:
             self.destroy_subscription(self._robot_sub)
@@ -241,7 +243,7 @@ class Injector(Node):
         if robot is not None:
             self._execute(msg, self._action(label, robot))
             return
-        self._pending_labels[key] = (msg, Deadline(time.monotonic() + self.robot_timeout))
+        self._pending_labels[key] = (msg, Deadline(self._run_clock.now() + self.robot_timeout))
         _trim(self._pending_labels)
 
     def robot_callback(self, msg: TwistStamped) -> None:
@@ -262,7 +264,7 @@ class Injector(Node):
         self._execute(label_msg, self._action(twist_to_action(label_msg.twist), robot))
 
     def timeout_callback(self) -> None:
-        now = time.monotonic()
+        now = self._run_clock.tick()
         for key, (msg, deadline) in list(self._pending_labels.items()):
             if deadline.passed(now):  # a robot command taken in late is still used
                 del self._pending_labels[key]

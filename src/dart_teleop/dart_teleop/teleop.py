@@ -37,7 +37,7 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
 from dart_interface import names, qos
-from dart_interface.deadline import Deadline
+from dart_interface.deadline import Deadline, RunClock
 from dart_interface.keys import EPISODE_KEYS, check_key
 from dart_interface.messages import command_msg
 from dart_interface.node_main import POLL, run_node
@@ -60,6 +60,7 @@ PARAMS = (
 )  # fmt: skip
 SERVICE_TIMEOUT = 2.0  # s a key waits for its service before it says the service is missing
 ANSWER_TIMEOUT = 10.0  # s a key waits for its service's answer before it says none came
+ANSWER_CHECK = 0.2  # s between checks of the answers (check_answers)
 # Keys that change which episode is current. Read together (a reader that ran late after a
 # stall reads `n` and `d` at once), the discard went to the recorder before the sim had
 # announced the episode the reset started, and the recorder discarded the episode the operator
@@ -80,7 +81,7 @@ class _Pending:
     done: object  # what to do with the answer (a response)
     key: str
     prefix: str
-    deadline: Deadline  # on time.monotonic()
+    deadline: Deadline  # on Teleop.run_clock
     episode: int  # the newest episode announced when the call was made (-1: none)
     newer_since: float | None = None  # when a newer episode was first seen
 
@@ -102,6 +103,7 @@ class Teleop(Node):
         self.episode = None  # the latest EpisodeStatus
         self.pending: list[_Pending] = []  # service calls of keys awaiting their answers
         self._pending_lock = threading.Lock()
+        self.run_clock = RunClock(ANSWER_CHECK)  # answers are waited for while it runs
         self._running = None  # the SEQUENCED key under way (its final report ends it)
         self._queued: list[str] = []  # SEQUENCED keys waiting for it, in order
         self._started = None  # (episode, give-up time): a reset's episode not yet announced
@@ -122,7 +124,7 @@ class Teleop(Node):
                                  qos.LATCHED_QOS)  # fmt: skip
         self.source = factory(self, self.publish_label)
         self.create_timer(0.2, self.publish_status)
-        self.create_timer(0.2, self.check_answers)
+        self.create_timer(ANSWER_CHECK, self.check_answers)
         self.publish_status()
         self.get_logger().info(f"source={source}")
 
@@ -251,7 +253,7 @@ class Teleop(Node):
         episode = self.episode.episode if self.episode is not None else -1
         future = client.call_async(request)
         pending = _Pending(client, future, done, key, prefix,
-                           Deadline(time.monotonic() + ANSWER_TIMEOUT), episode)  # fmt: skip
+                           Deadline(self.run_clock.now() + ANSWER_TIMEOUT), episode)  # fmt: skip
         with self._pending_lock:
             self.pending.append(pending)
         future.add_done_callback(lambda f: self._claim(pending) and pending.done(f.result()))
@@ -270,7 +272,7 @@ class Teleop(Node):
         announced after it (LOST_ANSWER_GRACE s on); any other call, after ANSWER_TIMEOUT s,
         is reported as unanswered. The request is never sent again: it may have been carried
         out, and a second reset would start a second episode."""
-        now = time.monotonic()
+        now = self.run_clock.tick()
         with self._pending_lock:
             waiting = [p for p in self.pending if not p.future.done()]
         for p in waiting:

@@ -21,7 +21,8 @@ and status (latched: they died with the old process), so that a node that (re)jo
 The train_after count goes on too: the episodes seen ended are kept in out_dir/episodes_ended.json
 (rewritten atomically at each one), so a respawned trainer neither counts an episode twice
 (hsr/episode_end gives a reader that joins the last 100 ends again) nor forgets the ones
-before its crash; and it counts those that ended while it was down.
+before its crash; and it counts those that ended while it was down. Ends are told apart by
+episode and seed: a resumed session's new sim numbers its episodes from 0 again, with new seeds.
 """
 
 import json
@@ -84,7 +85,7 @@ class Trainer(Node):
         self.sigma_reference = None  # the first round's Sigma_hat (relative alpha)
         self.sigma_history = []
         self.errors = Throttle(5.0)  # bad statuses: each kind once per 5 s
-        self.ended = set()  # episodes seen done on hsr/episode
+        self.ended = set()  # (episode, seed) of the ends heard on hsr/episode_end
         self.thread = None
         self.last_result = None
         self.sigma_pub = self.create_publisher(Float64MultiArray, names.SIGMA, qos.LATCHED_QOS)
@@ -142,7 +143,9 @@ class Trainer(Node):
             return
         try:
             ended = json.loads(path.read_text())["ended"]
-            self.ended = {int(e) for e in ended}
+            # [episode, seed] pairs; a bare number (older trainers) stands for any seed
+            self.ended = {(int(e), None) if isinstance(e, int) else (int(e[0]), int(e[1]))
+                          for e in ended}  # fmt: skip
         except (OSError, ValueError, KeyError, TypeError) as err:
             self.get_logger().warning(f"out_dir: {path} is not a list of ended episodes ({err}); "
                                       "the train_after count starts at 0")  # fmt: skip
@@ -154,7 +157,9 @@ class Trainer(Node):
         path = self._ended_path()
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            write_json_atomically(path, {"ended": sorted(self.ended)})
+            pairs = sorted(self.ended, key=lambda e: (e[0], -1 if e[1] is None else e[1]))
+            write_json_atomically(path, {"ended": [e[0] if e[1] is None else list(e)
+                                                   for e in pairs]})  # fmt: skip
         except OSError as err:
             if line := self.errors.line(f"out_dir: cannot keep the train_after count in {path}: "
                                         f"{err}; a respawn would count from 0"):  # fmt: skip
@@ -181,9 +186,12 @@ class Trainer(Node):
             if line := self.errors.line(f"ignored a status on {names.EPISODE_END}: {err}"):
                 self.get_logger().error(line)
             return
-        if not status.done or status.episode in self.ended:
+        # By episode and seed: a resumed session's new sim numbers its episodes from 0 again
+        # (with the seeds going on), and a respawned trainer hears the same ends again.
+        end = (status.episode, status.seed)
+        if not status.done or end in self.ended or (status.episode, None) in self.ended:
             return
-        self.ended.add(status.episode)
+        self.ended.add(end)
         self._save_ended()
         if len(self.ended) in set(self._value("train_after")):
             # The sim says the episode ended before the recorder has closed its bag: a round
