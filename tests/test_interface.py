@@ -218,3 +218,11 @@ def test_a_run_clock_leaves_out_the_time_its_process_did_not_run():
     # 101.05 finds the time up; the check after it (101.1) passes it
     assert [deadline.passed(tick(0.05)) for _ in range(6)] == [False] * 5 + [True]
     assert clock.now() == pytest.approx(101.1)
+
+
+def test_reset_episode_reads_the_episode_a_reset_message_names():
+    from dart_interface.status import reset_episode, reset_message
+
+    assert reset_episode(reset_message(7, 107)) == 7
+    assert reset_episode(f"moved; re-recording seed 3: {reset_message(4, 3)}") == 4  # the last
+    assert reset_episode("moved to discarded/episode_0001") is None

@@ -6,6 +6,7 @@ live rclpy message or one deserialised from a bag by rosbags (anything with `.me
 `.values` of `.key`/`.value`), and raises ValueError naming the key and the expected value.
 """
 
+import re
 from dataclasses import dataclass, field, fields
 
 __all__ = [
@@ -14,6 +15,7 @@ __all__ = [
     "RecorderStatus",
     "TeleopStatus",
     "TrainerStatus",
+    "reset_episode",
     "reset_message",
 ]
 
@@ -27,6 +29,16 @@ LOST_ANSWER_GRACE = 2.0
 def reset_message(episode: int, seed: int) -> str:
     """The message of hsr/reset's answer: the episode the reset started and its seed."""
     return f"episode {episode} seed {seed}"
+
+
+RESET_EPISODE = re.compile(r"episode (-?\d+) seed -?\d+")
+
+
+def reset_episode(text: str) -> int | None:
+    """The episode the last reset_message in `text` names (a key's result may quote several);
+    None when there is none."""
+    found = RESET_EPISODE.findall(text)
+    return int(found[-1]) if found else None
 
 
 def _values(msg) -> dict[str, str]:

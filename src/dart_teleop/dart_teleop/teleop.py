@@ -20,7 +20,6 @@ way waits for its answers and for the episode it started to be announced (SEQUEN
   sub  dart/operator/key       (String)            episode keys from the console (or anyone)
 """
 
-import re
 import sys
 import threading
 import time
@@ -47,6 +46,7 @@ from dart_interface.status import (
     EpisodeStatus,
     RecorderStatus,
     TeleopStatus,
+    reset_episode,
     reset_message,
 )
 from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
@@ -68,7 +68,6 @@ ANSWER_CHECK = 0.2  # s between checks of the answers (check_answers)
 # (its status's `episode`, when a recorder runs) to have heard the episode that answer names
 # (at most LOST_ANSWER_GRACE s). pause and quit never wait; quit drops the waiting keys.
 SEQUENCED = ("next", "discard")
-STARTED = re.compile(r"episode (\d+) seed")  # in a reset's answer (status.reset_message)
 
 
 @dataclass(eq=False)  # compared by identity: membership in Teleop.pending is its state
@@ -313,8 +312,8 @@ class Teleop(Node):
         with self._pending_lock:
             if ends and key == self._running:  # its last answer: the next waiting key may go
                 self._running = None
-                if started := STARTED.findall(result):
-                    self._started = (int(started[-1]), time.monotonic() + LOST_ANSWER_GRACE)
+                if (started := reset_episode(result)) is not None:
+                    self._started = (started, time.monotonic() + LOST_ANSWER_GRACE)
 
     def publish_status(self) -> None:
         """On a change of the input, pause or matched listeners (checked every 0.2 s)."""
