@@ -426,12 +426,13 @@ def test_a_trainer_that_ran_late_counts_every_end(session, tmp_path, domain, ros
     assert code == 0, trainer.log()
 
 
+@pytest.mark.parametrize("text", ["not json", '{"ended": [[1]]}'], ids=["text", "short_pair"])
 def test_a_train_after_count_file_that_is_not_one_is_named_and_the_count_starts_at_0(
-    session, tmp_path, domain, ros_context
+    session, tmp_path, domain, ros_context, text
 ):
     runs = tmp_path / "runs"
     runs.mkdir()
-    (runs / "episodes_ended.json").write_text("not json")
+    (runs / "episodes_ended.json").write_text(text)
     params = {"sessions": [str(session)], "out_dir": str(runs), "train_after": [3]}
     trainer, probe, seen, _ = trainer_watched(params, domain=domain, ros_context=ros_context,
                                               log_dir=tmp_path)  # fmt: skip

@@ -146,7 +146,7 @@ class Trainer(Node):
             # [episode, seed] pairs; a bare number (older trainers) stands for any seed
             self.ended = {(int(e), None) if isinstance(e, int) else (int(e[0]), int(e[1]))
                           for e in ended}  # fmt: skip
-        except (OSError, ValueError, KeyError, TypeError) as err:
+        except (OSError, ValueError, KeyError, TypeError, IndexError) as err:
             self.get_logger().warning(f"out_dir: {path} is not a list of ended episodes ({err}); "
                                       "the train_after count starts at 0")  # fmt: skip
             return
