@@ -216,7 +216,7 @@ def test_a_namespaced_bridge_on_any_free_port_advertises_the_namespaced_names(do
     bridge = NodeProcess("dart_bringup", "foxglove", {"port": 0}, domain=domain, log_dir=tmp_path,
                          remaps={"__ns": "/robot2"})  # fmt: skip
     try:
-        assert bridge.wait_for_log("serving 19 channels on ws://127.0.0.1:", 60), bridge.log()
+        assert bridge.wait_for_log("serving 20 channels on ws://127.0.0.1:", 60), bridge.log()
         port = int(re.search(r"ws://127\.0\.0\.1:(\d+)", bridge.log())[1])
         assert port != 0
 

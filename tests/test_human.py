@@ -10,7 +10,7 @@ import pytest
 from dart_bringup import session
 from dart_interface.human import HeldCommand
 from dart_interface.keys import EPISODE_KEYS, check_key
-from dart_interface.status import InjectorStatus, RecorderStatus, TeleopStatus
+from dart_interface.status import InjectorStatus, KeyResult, RecorderStatus, TeleopStatus
 from dart_teleop.keymap import MOVE_BINDINGS, Speeds
 from hsr_sim.expert import GAIN
 from hsr_sim.human import PersonModel, adapted_gain
@@ -199,6 +199,20 @@ def test_operator_statuses_round_trip():
     recorder = RecorderStatus({"/hsr/cmd_vel": 1}, None, True, {"late": 2, "duplicates": 0})
     back = RecorderStatus.from_msg(recorder.to_msg())
     assert back == recorder and back.message == "paused"
+
+
+def test_key_results_round_trip_and_a_bad_one_names_its_value():
+    waits = KeyResult("discard", "waits for next to be done", 3, False, "keyboard")
+    assert KeyResult.from_msg(waits.to_msg()) == waits
+    msg = KeyResult("next", "episode 2 seed 102", 4).to_msg()
+    assert (msg.name, msg.message) == ("teleop key", "episode 2 seed 102")
+    msg.values[[v.key for v in msg.values].index("number")].value = "four"
+    with pytest.raises(ValueError, match=r"key_results value 'number' must be an integer; "
+                                         r"got 'four'"):  # fmt: skip
+        KeyResult.from_msg(msg)
+    msg.values = [v for v in msg.values if v.key != "key"]
+    with pytest.raises(ValueError, match=r"dart/teleop/key_results lacks the value 'key'"):
+        KeyResult.from_msg(msg)
 
 
 def test_a_bad_operator_status_names_its_value():

@@ -120,6 +120,10 @@ def test_episode_keys_and_a_dart_round_inside_a_session(tmp_path):
             and not probe.statuses[episode].done
         )  # fmt: skip
         probe.wait(running(1), 120, "episode 1 to run")
+        # The same result twice is printed twice: each is a message on dart/teleop/key_results.
+        # (Read as changes of dart/teleop/status, the second went unsaid.)
+        probe.press("jump")
+        probe.press("jump")
         seed = probe.statuses[1].seed
         probe.press("discard")
         probe.wait(lambda: 2 in probe.statuses, 60, "the re-recorded episode")
@@ -147,6 +151,7 @@ def test_episode_keys_and_a_dart_round_inside_a_session(tmp_path):
     time.sleep(0.1)
     output = "".join(lines)
     assert "discard: moved to discarded/episode_0001" in output, output
+    assert output.count("jump: refused: episode key must be one of") == 2, output
     assert "summary: round 1 Sigma diag" in output
     records = read_manifest(tmp_path / "data" / "s").episodes
     by_status = {}

@@ -13,6 +13,7 @@ import pytest
 from geometry_msgs.msg import TwistStamped
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, ReliabilityPolicy
+from starved import end_reader
 from std_srvs.srv import Trigger
 
 from dart_bringup.launch import NodeProcess, ros_args
@@ -196,16 +197,6 @@ def test_lockstep_observations_are_kept_for_100_steps_real_time_for_the_last_10(
     finally:
         real_time.env.close()
         real_time.destroy_node()
-
-
-def end_reader(reader: subprocess.Popen) -> None:
-    """Continue a starved reader (it may be stopped) and end it."""
-    reader.send_signal(signal.SIGCONT)
-    reader.terminate()
-    try:
-        reader.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        reader.kill()
 
 
 # A reader in a process of its own, which the test starves (SIGSTOP) while the sim runs on.

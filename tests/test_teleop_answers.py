@@ -4,6 +4,10 @@ other unanswered call is reported after ANSWER_TIMEOUT, and no request is sent t
 teleop node runs in this process (source joy, which needs no device) against the
 reset_server fixture (tests/reset_server.py) over real DDS."""
 
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -11,6 +15,7 @@ import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from starved import end_reader
 
 from dart_interface.status import LOST_ANSWER_GRACE, reset_message
 from dart_teleop import teleop as teleop_module
@@ -152,3 +157,64 @@ def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode
         thread.join(5)
         recorder.destroy_node()
     assert teleop.reports[0] == ("discard", "waits for next to be done")
+
+
+# A reader of dart/teleop/key_results (and of dart/teleop/status, as the session's monitor read
+# key results before) in a process of its own, which the test starves (SIGSTOP).
+KEY_READER = """
+import signal, sys, rclpy
+from rclpy.signals import SignalHandlerOptions
+from diagnostic_msgs.msg import DiagnosticStatus
+from dart_interface import names, qos
+from dart_interface.status import KeyResult, TeleopStatus
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+node = rclpy.create_node("starved_key_reader")
+out = open(sys.argv[1], "a", buffering=1)
+def result(m):
+    r = KeyResult.from_msg(m)
+    out.write(f"result|{r.number}|{r.key}|{r.result}|{r.final}\\n")
+def status(m):
+    s = TeleopStatus.from_msg(m)
+    out.write(f"status|{s.key}|{s.result}\\n")
+node.create_subscription(DiagnosticStatus, names.KEY_RESULTS, result, qos.EVENT_LOG_QOS)
+node.create_subscription(DiagnosticStatus, names.TELEOP_STATUS, status, qos.LATCHED_EVENTS_QOS)
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+while True:
+    rclpy.spin_once(node, timeout_sec=0.1)
+"""
+
+
+def test_a_reader_that_ran_late_gets_every_key_result_in_order(reset_server, teleop, domain,
+                                                                tmp_path):  # fmt: skip
+    """Four keys are answered while a reader is stopped (SIGSTOP: starved of CPU). On
+    dart/teleop/key_results it gets each result once, numbered in order, the two identical
+    ones too. (Here its dart/teleop/status reader got each status as well, 2 of 2 runs: the
+    transport held them for it. That latched writer keeps only the latest, so one it could
+    not deliver at once is lost, as hsr/episode's were in test_sim_node.)"""
+    lines = tmp_path / "keys.txt"
+
+    def heard(kind):
+        text = lines.read_text() if lines.exists() else ""
+        return [line.split("|")[1:] for line in text.splitlines() if line.split("|")[0] == kind]
+
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain)}
+    reader = subprocess.Popen([sys.executable, "-c", KEY_READER, str(lines)], env=env)
+    try:
+        wait_for(teleop.reset_client.service_is_ready, 10)
+        wait_for(lambda: teleop.key_result_pub.get_subscription_count() >= 1
+                 and teleop.status_pub.get_subscription_count() >= 1, 30)  # fmt: skip
+        time.sleep(1.0)  # the reader's side matches within moments of the teleop's
+        reader.send_signal(signal.SIGSTOP)
+        for key in ("next", "next", "pause", "pause"):
+            seen = len(teleop.reports)
+            teleop.request_episode_key(key)
+            wait_for(lambda seen=seen: len(teleop.reports) > seen, 15)
+        time.sleep(0.5)
+        expected = [[str(n), key, result, "True"] for n, (key, result) in enumerate(teleop.reports)]
+        reader.send_signal(signal.SIGCONT)
+        wait_for(lambda: heard("result") == expected, 15)
+    finally:
+        end_reader(reader)
+    keys = [key for _, key, _, _ in expected]
+    assert keys[:2] == ["next", "next"] and set(keys[2:]) == {"pause"}, expected
+    assert len(expected) >= 4  # each pause reports its toggle (and the recorder's answer)

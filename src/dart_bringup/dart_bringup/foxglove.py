@@ -65,6 +65,7 @@ CONTRACT = {
     names.TELEOP_STATUS: (STATUS, LATCHED_QOS),
     names.INJECTOR_STATUS: (STATUS, LATCHED_QOS),
     names.EPISODE_END: (STATUS, EVENT_LOG_QOS),  # each end as it comes
+    names.KEY_RESULTS: (STATUS, EVENT_LOG_QOS),  # each episode key's result as it comes
 }
 
 PARAMS = (

@@ -50,7 +50,7 @@ from dart_bringup.launch import ChildDied, NodeSpec, free_domain
 from dart_interface import names, qos
 from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import sigma_from_msg
-from dart_interface.status import TeleopStatus
+from dart_interface.status import KeyResult, TeleopStatus
 from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
 from dart_teleop.recorder import open_episodes_note
 from dart_teleop.session import check_data_dir
@@ -312,6 +312,10 @@ class Monitor:
         driver.subscribe(Float64MultiArray, names.SIGMA, self._sigma, qos.LATCHED_EVENTS_QOS)
         driver.subscribe(DiagnosticStatus, names.TELEOP_STATUS, self._teleop,
                          qos.LATCHED_EVENTS_QOS)  # fmt: skip
+        # Each key's result is a message of its own there (each delivered once): the status
+        # holds only the latest, and a session that ran late got only that.
+        driver.subscribe(DiagnosticStatus, names.KEY_RESULTS, self._key_result,
+                         qos.EVENT_LOG_QOS)  # fmt: skip
 
     def _sigma(self, msg) -> None:
         try:
@@ -326,14 +330,15 @@ class Monitor:
             "injector applies it from now on")  # fmt: skip
 
     def _teleop(self, msg) -> None:
-        status = TeleopStatus.from_msg(msg)
-        if (
-            self.teleop is not None
-            and status.result
-            and (status.key, status.result) != (self.teleop.key, self.teleop.result)
-        ):
-            say(f"{status.key}: {status.result}")
-        self.teleop = status
+        self.teleop = TeleopStatus.from_msg(msg)
+
+    def _key_result(self, msg) -> None:
+        try:
+            result = KeyResult.from_msg(msg)
+        except ValueError as err:
+            say(f"a key result on {names.KEY_RESULTS} was refused: {err}")
+            return
+        say(f"{result.key}: {result.result}")
 
     def poll(self) -> None:
         driver = self.driver

@@ -25,6 +25,7 @@ JOY = "joy"
 OPERATOR_KEY = "dart/operator/key"  # std_msgs/String: an episode key (dart_interface.keys)
 CONSOLE_CMD = "dart/console/cmd"  # the browser operator's command, for the `console` source
 TELEOP_STATUS = "dart/teleop/status"  # latched: source, input state, paused, last episode key
+KEY_RESULTS = "dart/teleop/key_results"  # each episode key's result, kept for late readers
 INJECTOR_STATUS = "dart/injector/status"  # latched: noise mode and whether noise is on
 
 RESET = "hsr/reset"  # std_srvs/Trigger
@@ -46,6 +47,7 @@ __all__ = [
     "INJECTOR_STATUS",
     "JOINT_STATES",
     "JOY",
+    "KEY_RESULTS",
     "OBJECTS",
     "OPERATOR_KEY",
     "RECORDER_DISCARD",

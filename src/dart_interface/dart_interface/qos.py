@@ -42,12 +42,12 @@ LATCHED_QOS = QoSProfile(
 LATCHED_EVENTS_QOS = QoSProfile(
     depth=20, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL
 )
-# Events a reader must not miss, one message each (hsr/episode_end), on both sides:
-# transient-local keep-last EVENT_LOG_DEPTH (100). The writer's depth is what counts. A reader
-# stopped (starved of CPU) while the latched writer of depth 1 sent 4 episodes' statuses got
-# only the last, whatever its own depth (1 or 20): what is lost in transport to a stopped
-# reader comes again only from the writer's history. A reader that starts late gets the last
-# 100 events.
+# Events a reader must not miss, one message each (hsr/episode_end, dart/teleop/key_results),
+# on both sides: transient-local keep-last EVENT_LOG_DEPTH (100). The writer's depth is what
+# counts. A reader stopped (starved of CPU) while the latched writer of depth 1 sent 4
+# episodes' statuses got only the last, whatever its own depth (1 or 20): what is lost in
+# transport to a stopped reader comes again only from the writer's history. A reader that
+# starts late gets the last 100 events.
 EVENT_LOG_DEPTH = 100
 EVENT_LOG_QOS = QoSProfile(
     depth=EVENT_LOG_DEPTH,

@@ -1,5 +1,5 @@
 """The status messages of the contract as dataclasses: hsr/episode, dart/recorder/status,
-dart/trainer/status, dart/teleop/status and dart/injector/status.
+dart/trainer/status, dart/teleop/status, dart/teleop/key_results and dart/injector/status.
 
 All travel as diagnostic_msgs/DiagnosticStatus with string key/values. `from_msg` takes a
 live rclpy message or one deserialised from a bag by rosbags (anything with `.message` and
@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, fields
 __all__ = [
     "EpisodeStatus",
     "InjectorStatus",
+    "KeyResult",
     "RecorderStatus",
     "TeleopStatus",
     "TrainerStatus",
@@ -255,6 +256,48 @@ class TeleopStatus:
                    _flag(v, "paused", "dart/teleop/status"), v.get("key", ""),
                    v.get("result", ""), **counts,
                    latched=_flag(v, "latched", "dart/teleop/status"))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class KeyResult:
+    """dart/teleop/key_results: one message per result an episode key reports, in order.
+
+    The teleop's status holds only the latest key and result, on a latched writer of depth 1:
+    a reader stopped (starved of CPU) while three keys were answered got only the last. Here
+    each result is its own message (qos.EVENT_LOG_QOS), numbered from 0 by the teleop, so a
+    reader can tell one it has printed from a new one. `final`: the key's last result (a key
+    waiting its turn reports "waits for next to be done" first, not final)."""
+
+    key: str
+    result: str
+    number: int  # 0, 1, 2, ... per teleop process
+    final: bool = True
+    source: str = ""
+
+    def to_msg(self):
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        msg = DiagnosticStatus(name="teleop key", message=self.result, hardware_id=self.source)
+        msg.values = [KeyValue(key="key", value=self.key),
+                      KeyValue(key="result", value=self.result),
+                      KeyValue(key="number", value=str(self.number)),
+                      KeyValue(key="final", value=_text(self.final))]  # fmt: skip
+        return msg
+
+    @classmethod
+    def from_msg(cls, msg) -> "KeyResult":
+        v = _values(msg)
+        topic = "dart/teleop/key_results"
+        for key in ("key", "number"):
+            if key not in v:
+                raise ValueError(f"{topic} lacks the value {key!r}")
+        try:
+            number = int(v["number"])
+        except ValueError:
+            raise ValueError(f"{topic} value 'number' must be an integer; got "
+                             f"{v['number']!r}") from None  # fmt: skip
+        return cls(v["key"], v.get("result", msg.message), number, _flag(v, "final", topic),
+                   msg.hardware_id)  # fmt: skip
 
 
 @dataclass(frozen=True)

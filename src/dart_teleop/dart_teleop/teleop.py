@@ -17,6 +17,7 @@ way waits for its answers and for the episode it started to be announced (SEQUEN
 
   pub  dart/supervisor/cmd_vel (TwistStamped)      the clean label, stamped like its observation
   pub  dart/teleop/status      (DiagnosticStatus)  latched: source, input state, paused, last key
+  pub  dart/teleop/key_results (DiagnosticStatus)  every key's result, numbered (EVENT_LOG_QOS)
   sub  dart/operator/key       (String)            episode keys from the console (or anyone)
 """
 
@@ -44,6 +45,7 @@ from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.status import (
     LOST_ANSWER_GRACE,
     EpisodeStatus,
+    KeyResult,
     RecorderStatus,
     TeleopStatus,
     reset_episode,
@@ -110,6 +112,9 @@ class Teleop(Node):
         self.pub = self.create_publisher(TwistStamped, names.SUPERVISOR_CMD, qos.COMMAND_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TELEOP_STATUS,
                                                 qos.LATCHED_QOS)  # fmt: skip
+        self.key_results = 0  # results published on dart/teleop/key_results
+        self.key_result_pub = self.create_publisher(DiagnosticStatus, names.KEY_RESULTS,
+                                                    qos.EVENT_LOG_QOS)  # fmt: skip
         self.reset_client = self.create_client(Trigger, names.RESET)
         self.discard_client = self.create_client(Trigger, names.RECORDER_DISCARD)
         self.pause_client = self.create_client(SetBool, names.RECORDER_PAUSE)
@@ -307,9 +312,13 @@ class Teleop(Node):
     def _report(self, key: str, result: str, *, ends: bool = True) -> None:
         """Publish a key's result; `ends`: its last (a SEQUENCED key's then lets the next go)."""
         self.get_logger().info(f"{key}: {result}")
-        self.status = self._current_status(key, result)
-        self.status_pub.publish(self.status.to_msg())
-        with self._pending_lock:
+        with self._pending_lock:  # numbered and sent in the order reported
+            number, self.key_results = self.key_results, self.key_results + 1
+            self.key_result_pub.publish(
+                KeyResult(key, result, number, ends, self.status.source).to_msg()
+            )
+            self.status = self._current_status(key, result)
+            self.status_pub.publish(self.status.to_msg())
             if ends and key == self._running:  # its last answer: the next waiting key may go
                 self._running = None
                 if (started := reset_episode(result)) is not None:
