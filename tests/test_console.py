@@ -49,8 +49,10 @@ SIM = {"lockstep": False, "image_width": 32, "image_height": 32, "control_rate_h
 TOKEN = "test-token-0123456789"
 # The console's and the console source's timeouts in the driving test (defaults 0.5 s): longer,
 # so that a test machine's stall of the browser or the console stops nothing but the stall
-# the test makes on purpose (after one, the robot waits for a new press).
-TIMEOUT = 1.0
+# the test makes on purpose (after one, the robot waits for a new press). 1 s was not enough:
+# in a fresh-clone CI run (CI31) a held 'i' stopped after 1.1 s of its 1.5 s, as either
+# timeout stops a hold whose page or console went silent that long.
+TIMEOUT = 2.0
 URL = re.compile(r"listening on (http://\S+)")
 
 

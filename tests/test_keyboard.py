@@ -264,6 +264,48 @@ def test_the_stall_watch_tells_the_first_read_after_a_stall_whichever_thread_run
     assert not watch.pending() and not watch.take()  # a press 0.55 s later is a new one
 
 
+def test_keys_waiting_when_the_watch_found_the_stall_are_late_however_late_they_are_read():
+    """The watch runs first after a stall and the reader thread only 2 s later (starved): by
+    the window alone its read would be a new press, and the backlog of a key let go during
+    the stall would move (for the short hold of its repeats; CI33 saw 1 label move). Bytes
+    waiting in the terminal when the stall was found make that read late all the same."""
+    clock, typed = FakeClock(), [0]
+    watch = StallWatch(0.3, clock=clock, waiting=lambda: typed[0])
+    watch.tick()
+    clock.now += 1.5  # stopped, while 27 repeats of 'i' wait in the terminal
+    typed[0] = 27
+    watch.tick()  # the watch runs first
+    for _ in range(40):  # the reader thread 2 s later
+        clock.now += 0.05
+        watch.tick()
+    assert watch.pending() and watch.take() and not watch.take()
+    typed[0] = 0
+    clock.now += 1.5
+    watch.tick()  # a stall with nothing typed meanwhile: the window decides, as before
+    for _ in range(12):
+        clock.now += 0.05
+        watch.tick()
+    assert not watch.take()  # a press 0.6 s later is a new one
+
+
+def test_the_terminal_counts_the_bytes_waiting_to_be_read():
+    pty = PseudoTerminal("none")
+    try:
+        term = Terminal(pty.slave, pty.slave)
+        term.enter_raw()
+        assert term.waiting() == 0
+        pty.send(b"iii")
+        deadline = time.monotonic() + 5
+        while term.waiting() < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert term.waiting() == 3
+        assert [e.key for e in term.read_events(timeout=1.0)] == ["i", "i", "i"]
+        assert term.waiting() == 0
+        term.close()
+    finally:
+        pty.close()
+
+
 def test_a_single_tap_moves_for_key_timeout_then_stops():
     keys, sink, clock = interpreter(key_timeout=0.6)
     keys.handle(plain("u"))

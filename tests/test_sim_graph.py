@@ -114,7 +114,8 @@ def test_real_time_mode_stops_the_base_after_the_watchdog(domain, probe, tmp_pat
             pub.publish(command)
             probe.spin_for(0.05)
         # It drives while commanded: over the whole second (in a loaded run the last 5
-        # states alone moved 4 mm, against 20 unloaded; why is not known).
+        # states alone moved 4 mm, where 0.1 m/s gives 20 mm over their 0.2 s, computed, not
+        # measured: why is not known).
         assert max(probe.joints.items())[1]["base_x"] < start - 0.01
         probe.spin_for(1.0)  # no commands: the watchdog zeroes the command after 0.3 s
         before = len(probe.joints)

@@ -28,8 +28,9 @@ When does a key's command end? A terminal reports what the operator does in one 
   * an episode key arriving again within key_timeout is its own auto-repeat, ignored (holding
     `n` does not reset twice);
   * the keys of the first read after a stall of the teleop (it did not run for STALL s:
-    SIGSTOP, a starved CPU, swap), within LATE_WINDOW of it, waited in the terminal through
-    it: a movement key among them moves nothing (the operator may have let go long before; a
+    SIGSTOP, a starved CPU, swap) waited in the terminal through it when bytes were waiting
+    there as the stall was found (or, when none were, the read came within LATE_WINDOW of
+    it): a movement key among them moves nothing (the operator may have let go long before; a
     key still held moves on its next repeat, read after them). With the kitty protocol the
     releases wait there too, in order, so nothing is late; in both, the labels sent before
     that first read carry zero (the executor labels the observations queued meanwhile).
@@ -85,17 +86,22 @@ class StallWatch:
     the previous one counts a stall. `take()`, once per read, is true for the first read after
     a stall, whichever thread ran first when the process ran again: the watch (the stall is
     counted and not yet taken) or the reader (the last tick is `gap` old: the next tick counts
-    that stall, already taken). A first read more than `window` after the stall was counted
-    is a new press, not the backlog (read as soon as the process runs). `pending()` says the
-    same without taking it (the labels sent before the reader has read the backlog).
-    ROS-free, clock injected."""
+    that stall, already taken). `waiting()` (the bytes waiting in the terminal, or None) is
+    asked when the watch counts a stall: if some were, they waited through it, and the first
+    read is late however long the reader takes to get to it (a reader thread starved after
+    the stall). Otherwise a first read more than `window` after the stall was counted is a
+    new press, not the backlog (the reader may have read the backlog just before the watch
+    counted the stall, and taken it just after). `pending()` says the same without taking it
+    (the labels sent before the reader has read the backlog). ROS-free, clock injected."""
 
-    def __init__(self, gap: float = STALL, clock=time.monotonic, window: float = LATE_WINDOW):
-        self.gap, self.clock, self.window = gap, clock, window
+    def __init__(self, gap: float = STALL, clock=time.monotonic, window: float = LATE_WINDOW,
+                 waiting=None):  # fmt: skip
+        self.gap, self.clock, self.window, self.waiting = gap, clock, window, waiting
         self._lock = threading.Lock()
         self.last = clock()
         self.stalls = 0  # counted by tick
         self.found = -math.inf  # when the latest one was counted
+        self.backlog = False  # whether keys waited in the terminal when it was counted
         self._taken = 0  # stalls the reader has been told of
 
     def tick(self) -> None:
@@ -104,6 +110,7 @@ class StallWatch:
             if now - self.last >= self.gap:
                 self.stalls += 1
                 self.found = now
+                self.backlog = self.waiting is not None and self.waiting() > 0
             self.last = now
 
     def take(self) -> bool:
@@ -120,7 +127,7 @@ class StallWatch:
         """(a stall under way, whether a read now is late); under the lock."""
         now = self.clock()
         under_way = now - self.last >= self.gap
-        recent = self.stalls != self._taken and now - self.found < self.window
+        recent = self.stalls != self._taken and (self.backlog or now - self.found < self.window)
         return under_way, under_way or recent
 
 
@@ -267,7 +274,8 @@ class KeyboardSource(HumanSource):
             self.terminal.write(f"{keymap.KEY_HELP}\n{mode}\n".encode())
             for event in early:
                 self.keys.handle(event)
-            self.stall = StallWatch()  # from now on (the query above may take a while)
+            # From now on (the query above may take a while).
+            self.stall = StallWatch(waiting=self.terminal.waiting)
             self._threads = [
                 threading.Thread(target=self._read_keys, name="keyboard-reader", daemon=True),
                 threading.Thread(target=self._display, name="keyboard-display", daemon=True),

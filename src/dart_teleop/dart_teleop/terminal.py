@@ -33,10 +33,12 @@ and the latency benchmark run the teleop on it.
 
 import atexit
 import contextlib
+import fcntl
 import os
 import re
 import select
 import signal
+import struct
 import subprocess
 import termios
 import threading
@@ -354,6 +356,14 @@ class Terminal:
         if not data:
             raise EOFError("the terminal closed")
         return [e for e in self.decoder.feed(data) if isinstance(e, KeyEvent)]
+
+    def waiting(self) -> int:
+        """Bytes the terminal holds for reading now, not yet read (FIONREAD); 0 if it cannot
+        tell."""
+        try:
+            return struct.unpack("i", fcntl.ioctl(self.fd_in, termios.FIONREAD, b"\0" * 4))[0]
+        except OSError:
+            return 0
 
     def wake(self) -> None:
         """Make a `read_events` waiting in another thread return None."""
