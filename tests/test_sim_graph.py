@@ -45,18 +45,22 @@ def test_expert_solves_episodes_through_the_graph(domain, probe, tmp_path):
         # The teleop's label writer matched with the injector and the probe, seen from its own
         # side (its status's listeners): the probe's side alone once let 7 labels miss it
         # under two busy loops.
-        assert probe.spin_until(
-            lambda: (
-                "status" in teleop
-                and teleop["status"].listeners >= 2
-                and probe.node.count_subscribers("dart/supervisor/cmd_vel") >= 2
-                and probe.node.count_subscribers("hsr/cmd_vel") >= 2
-                and probe.node.count_subscribers("hsr/objects") >= 1
-                and probe.hears("hsr/head_camera/image_raw", "dart/supervisor/cmd_vel")
-                and probe.hears("hsr/cmd_vel")
+        # 60 s: a loaded suite once took 13 s to start the sim alone, and 30 s ran out.
+        ready = {
+            "the teleop's status": lambda: "status" in teleop,
+            "its label writer matched twice": lambda: (
+                "status" in teleop and teleop["status"].listeners >= 2
             ),
-            30,
-        ), [n.log() for n in nodes]
+            "2 label readers": lambda: probe.node.count_subscribers("dart/supervisor/cmd_vel") >= 2,
+            "2 hsr/cmd_vel readers": lambda: probe.node.count_subscribers("hsr/cmd_vel") >= 2,
+            "an hsr/objects reader": lambda: probe.node.count_subscribers("hsr/objects") >= 1,
+            "the probe hears the camera and the labels": lambda: probe.hears(
+                "hsr/head_camera/image_raw", "dart/supervisor/cmd_vel"
+            ),
+            "the probe hears hsr/cmd_vel": lambda: probe.hears("hsr/cmd_vel"),
+        }
+        unmet = lambda: [what for what, met in ready.items() if not met()]  # noqa: E731
+        assert probe.spin_until(lambda: not unmet(), 60), (unmet(), [n.log() for n in nodes])
         for episode, seed in enumerate((100, 101, 102)):
             assert probe.reset() == f"episode {episode} seed {seed}"
             status = probe.wait_episode_done(episode)

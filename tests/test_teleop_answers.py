@@ -159,6 +159,67 @@ def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode
     assert teleop.reports[0] == ("discard", "waits for next to be done")
 
 
+def test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent(
+    reset_server, teleop, ros_context
+):
+    """`d` while the recorder has not heard the episode the teleop sees start: the recorder
+    discards the episode it heard last, a recorded one. The discard waits LOST_ANSWER_GRACE
+    for the recorder, then is refused with what it would have hit; nothing is discarded.
+    Once the recorder has heard the episode, `d` goes at once."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from std_srvs.srv import Trigger
+
+    from dart_interface import names
+    from dart_interface.qos import LATCHED_QOS
+    from dart_interface.status import RecorderStatus
+
+    recorder = rclpy.create_node("recorder", context=ros_context)
+    status = recorder.create_publisher(DiagnosticStatus, names.RECORDER_STATUS, LATCHED_QOS)
+    discards = []
+
+    def discard(request, response):
+        discards.append(time.monotonic())
+        response.success, response.message = True, "moved to discarded/episode_0000"
+        return response
+
+    recorder.create_service(Trigger, names.RECORDER_DISCARD, discard)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(recorder)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    try:
+        status.publish(RecorderStatus(episode=-1).to_msg())
+        wait_for(lambda: teleop.recorder_episode == -1, 10)
+        wait_for(lambda: teleop.reset_client.service_is_ready()
+                 and teleop.discard_client.service_is_ready(), 10)  # fmt: skip
+        time.sleep(0.5)  # a fresh client's first call can beat the server's match of it
+        reset_server.answer = None
+        assert press(teleop, "next")[0] == "episode 0 seed 100"
+        wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
+        time.sleep(LOST_ANSWER_GRACE + 0.3)  # the reset's own wait is over
+        seen = len(teleop.reports)
+        teleop.request_episode_key("discard")
+        took = wait_for(lambda: len(teleop.reports) >= seen + 2, 15)
+        assert teleop.reports[seen:] == [
+            ("discard", "waits for the recorder to hear episode 0 start"),
+            ("discard", "not carried out: the recorder has not heard episode 0 start (it heard "
+                        "episode -1 last), so it would discard that one; nothing discarded: "
+                        "press discard again"),
+        ]  # fmt: skip
+        assert took >= LOST_ANSWER_GRACE and discards == []
+        status.publish(RecorderStatus(episode=0).to_msg())
+        wait_for(lambda: teleop.recorder_episode == 0, 10)
+        seen = len(teleop.reports)
+        teleop.request_episode_key("discard")
+        wait_for(lambda: discards, 5)
+        assert all(key != "discard" or not text.startswith("waits")
+                   for key, text in teleop.reports[seen:])  # fmt: skip
+    finally:
+        executor.shutdown(timeout_sec=5)
+        thread.join(5)
+        recorder.destroy_node()
+
+
 # A reader of dart/teleop/key_results (and of dart/teleop/status, as the session's monitor read
 # key results before) in a process of its own, which the test starves (SIGSTOP).
 KEY_READER = """

@@ -8,12 +8,16 @@ person's delays). Only the chosen source is imported: the teleop depends on no s
 Episode keys (dart_interface.keys), from the source's own buttons or from dart/operator/key:
 next (hsr/reset), discard (dart/recorder/discard, then the same start again), pause (recorder
 paused, zero labels), quit (zero label, exit 0). Each key reports its outcome on
+dart/teleop/key_results (a message each, kept for late readers) and as the latest key on
 dart/teleop/status: the service's answer, or, when none comes in ANSWER_TIMEOUT s, that none
 came (Fast DDS can drop an answer although the request was carried out). A reset whose answer
 is lost counts once the sim announces the episode it started on hsr/episode (its message
 rebuilt as the sim writes it), so "next" and "discard" report the episode all the same.
 next and discard run one at a time, in order: a key that comes while the one before is under
-way waits for its answers and for the episode it started to be announced (SEQUENCED).
+way waits for its answers and for the episode it started to be announced (SEQUENCED). A
+discard goes to the episode the recorder heard last: while the recorder has not heard the one
+this node has seen start, it waits LOST_ANSWER_GRACE s, then is refused (nothing discarded)
+rather than hit the episode before.
 
   pub  dart/supervisor/cmd_vel (TwistStamped)      the clean label, stamped like its observation
   pub  dart/teleop/status      (DiagnosticStatus)  latched: source, input state, paused, last key
@@ -174,14 +178,17 @@ class Teleop(Node):
         if key in SEQUENCED:
             with self._pending_lock:
                 before = self._running or (self._queued[-1] if self._queued else None)
+                if key == "discard" and before is None and not self._awaiting():
+                    behind = self._recorder_behind()
+                    if behind is not None:  # a moment for the recorder to hear the episode
+                        self._started = (behind, time.monotonic() + LOST_ANSWER_GRACE)
                 if before is not None or self._awaiting():
                     self._queued.append(key)
-                    waits = True
+                    waits = f"{before} to be done" if before else self._awaited()
                 else:
-                    self._running, waits = key, False
+                    self._running, waits = key, None
             if waits:
-                self._report(key, f"waits for {before or 'the new episode'} to be done",
-                             ends=False)  # fmt: skip
+                self._report(key, f"waits for {waits}", ends=False)
                 return
         getattr(self, f"_key_{key}")()
 
@@ -195,6 +202,20 @@ class Teleop(Node):
         recorded = self.recorder_episode is None or self.recorder_episode >= episode
         return not (heard and recorded) and time.monotonic() < give_up
 
+    def _awaited(self) -> str:
+        """What `_awaiting` waits for, in words."""
+        episode = self._started[0]
+        if self.episode is not None and self.episode.episode >= episode:
+            return f"the recorder to hear episode {episode} start"
+        return f"episode {episode} to start"
+
+    def _recorder_behind(self) -> int | None:
+        """The episode this node has heard start when the recorder (if one runs) has not
+        heard it yet; else None. A discard goes to the episode the recorder heard last."""
+        if self.episode is None or self.recorder_episode is None:
+            return None
+        return self.episode.episode if self.recorder_episode < self.episode.episode else None
+
     def _run_queued(self) -> None:
         """The first waiting SEQUENCED key, once the one before is done (executor thread)."""
         with self._pending_lock:
@@ -207,6 +228,15 @@ class Teleop(Node):
         self._call(self.reset_client, Trigger.Request(), "next")
 
     def _key_discard(self) -> None:
+        behind = self._recorder_behind()
+        if behind is not None:  # it would discard the episode before, a recorded one
+            self._report(
+                "discard",
+                f"not carried out: the recorder has not heard episode "
+                f"{behind} start (it heard episode {self.recorder_episode} last), so "
+                "it would discard that one; nothing discarded: press discard again",
+            )
+            return
         seed = self.episode.seed if self.episode is not None else None
 
         def discarded(response):
