@@ -202,10 +202,12 @@ def test_operator_statuses_round_trip():
 
 
 def test_key_results_round_trip_and_a_bad_one_names_its_value():
-    waits = KeyResult("discard", "waits for next to be done", 3, False, "keyboard")
+    waits = KeyResult("discard", "waits for next to be done", 3, False, "keyboard", 17)
     assert KeyResult.from_msg(waits.to_msg()) == waits
     msg = KeyResult("next", "episode 2 seed 102", 4).to_msg()
     assert (msg.name, msg.message) == ("teleop key", "episode 2 seed 102")
+    msg.values = [v for v in msg.values if v.key not in ("final", "started")]
+    assert KeyResult.from_msg(msg) == KeyResult("next", "episode 2 seed 102", 4)  # defaults
     msg.values[[v.key for v in msg.values].index("number")].value = "four"
     with pytest.raises(ValueError, match=r"key_results value 'number' must be an integer; "
                                          r"got 'four'"):  # fmt: skip

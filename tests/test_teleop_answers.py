@@ -111,7 +111,7 @@ def test_an_answer_that_came_while_the_teleop_ran_late_is_taken_not_timed_out(re
 
 
 def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode(
-    reset_server, teleop, ros_context
+    reset_server, teleop, ros_context, monkeypatch
 ):
     """`n` then `d` at once. The recorder discards the episode it heard last, so the discard
     waits until the recorder's status says it has heard the episode the reset started, not
@@ -124,6 +124,9 @@ def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode
     from dart_interface.qos import LATCHED_QOS
     from dart_interface.status import RecorderStatus
 
+    # Past the test's 0.8 s and any stall of a loaded machine: given up on, the discard is
+    # refused (test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent).
+    monkeypatch.setattr(teleop_module, "LOST_ANSWER_GRACE", 10.0)
     recorder = rclpy.create_node("recorder", context=ros_context)
     status = recorder.create_publisher(DiagnosticStatus, names.RECORDER_STATUS, LATCHED_QOS)
     discards = []
@@ -162,10 +165,11 @@ def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode
 def test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent(
     reset_server, teleop, ros_context
 ):
-    """`d` while the recorder has not heard the episode the teleop sees start: the recorder
+    """`d` while the recorder has not heard the episode the teleop saw start: the recorder
     discards the episode it heard last, a recorded one. The discard waits LOST_ANSWER_GRACE
     for the recorder, then is refused with what it would have hit; nothing is discarded.
-    Once the recorder has heard the episode, `d` goes at once."""
+    Once both have heard the same episode, `d` goes at once. A recorder ahead of the teleop
+    is waited for in the same way (the teleop would re-record the start it saw)."""
     from diagnostic_msgs.msg import DiagnosticStatus
     from std_srvs.srv import Trigger
 
@@ -197,16 +201,26 @@ def test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent(
         assert press(teleop, "next")[0] == "episode 0 seed 100"
         wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
         time.sleep(LOST_ANSWER_GRACE + 0.3)  # the reset's own wait is over
-        seen = len(teleop.reports)
-        teleop.request_episode_key("discard")
-        took = wait_for(lambda: len(teleop.reports) >= seen + 2, 15)
-        assert teleop.reports[seen:] == [
-            ("discard", "waits for the recorder to hear episode 0 start"),
-            ("discard", "not carried out: the recorder has not heard episode 0 start (it heard "
-                        "episode -1 last), so it would discard that one; nothing discarded: "
-                        "press discard again"),
-        ]  # fmt: skip
-        assert took >= LOST_ANSWER_GRACE and discards == []
+        refused = "; nothing discarded: press discard again"
+
+        def discard_refused(waits: str, why: str) -> None:
+            seen, start = len(teleop.reports), time.monotonic()
+            teleop.request_episode_key("discard")
+            wait_for(lambda: len(teleop.reports) >= seen + 2, 15)
+            took = time.monotonic() - start
+            assert teleop.reports[seen:] == [
+                ("discard", f"waits for {waits}"),
+                ("discard", f"not carried out: {why}{refused}"),
+            ]
+            assert took >= LOST_ANSWER_GRACE and discards == []
+
+        discard_refused("the recorder to hear episode 0 start",
+                        "the recorder has not heard episode 0 start (it has heard no episode), "
+                        "so it would discard nothing")  # fmt: skip
+        status.publish(RecorderStatus(episode=1).to_msg())  # ahead of the teleop
+        wait_for(lambda: teleop.recorder_episode == 1, 10)
+        discard_refused("episode 1 to start", "this teleop has not heard episode 1 start (it "
+                        "saw episode 0 last), so it would re-record another start")  # fmt: skip
         status.publish(RecorderStatus(episode=0).to_msg())
         wait_for(lambda: teleop.recorder_episode == 0, 10)
         seen = len(teleop.reports)
@@ -277,5 +291,5 @@ def test_a_reader_that_ran_late_gets_every_key_result_in_order(reset_server, tel
     finally:
         end_reader(reader)
     keys = [key for _, key, _, _ in expected]
-    assert keys[:2] == ["next", "next"] and set(keys[2:]) == {"pause"}, expected
-    assert len(expected) >= 4  # each pause reports its toggle (and the recorder's answer)
+    # Each pause reports its toggle and its call (no recorder here: "no ... service").
+    assert keys == ["next", "next", "pause", "pause", "pause", "pause"], expected

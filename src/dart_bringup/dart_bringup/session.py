@@ -309,6 +309,7 @@ class Monitor:
         self.rounds = []  # (round, Sigma) published by the trainer
         self.trainer_state = None
         self.teleop = None
+        self.key_numbers = {}  # a teleop process's start -> the last key result number said
         driver.subscribe(Float64MultiArray, names.SIGMA, self._sigma, qos.LATCHED_EVENTS_QOS)
         driver.subscribe(DiagnosticStatus, names.TELEOP_STATUS, self._teleop,
                          qos.LATCHED_EVENTS_QOS)  # fmt: skip
@@ -338,6 +339,9 @@ class Monitor:
         except ValueError as err:
             say(f"a key result on {names.KEY_RESULTS} was refused: {err}")
             return
+        if result.number <= self.key_numbers.get(result.started, -1):
+            return  # taken in already (a history resent after a match lost and found again)
+        self.key_numbers[result.started] = result.number
         say(f"{result.key}: {result.result}")
 
     def poll(self) -> None:

@@ -263,16 +263,19 @@ class KeyResult:
     """dart/teleop/key_results: one message per result an episode key reports, in order.
 
     The teleop's status holds only the latest key and result, on a latched writer of depth 1:
-    a reader stopped (starved of CPU) while three keys were answered got only the last. Here
-    each result is its own message (qos.EVENT_LOG_QOS), numbered from 0 by the teleop, so a
-    reader can tell one it has printed from a new one. `final`: the key's last result (a key
-    waiting its turn reports "waits for next to be done" first, not final)."""
+    a reader that could not take a result in when it was sent (its buffers full while it was
+    starved of CPU) gets only the newest. Here each result is its own message
+    (qos.EVENT_LOG_QOS), numbered from 0 by the teleop process that `started` (its start
+    time, ns) names, so a reader can tell a result it has taken in (resent, say, after the
+    match was lost and found again) from a new one. `final`: nothing more follows for this
+    press (false for "waits for next to be done": its answer comes later)."""
 
     key: str
     result: str
     number: int  # 0, 1, 2, ... per teleop process
     final: bool = True
     source: str = ""
+    started: int = 0  # the teleop process's start, ns since the epoch
 
     def to_msg(self):
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -281,23 +284,29 @@ class KeyResult:
         msg.values = [KeyValue(key="key", value=self.key),
                       KeyValue(key="result", value=self.result),
                       KeyValue(key="number", value=str(self.number)),
-                      KeyValue(key="final", value=_text(self.final))]  # fmt: skip
+                      KeyValue(key="final", value=_text(self.final)),
+                      KeyValue(key="started", value=str(self.started))]  # fmt: skip
         return msg
 
     @classmethod
     def from_msg(cls, msg) -> "KeyResult":
         v = _values(msg)
         topic = "dart/teleop/key_results"
-        for key in ("key", "number"):
-            if key not in v:
-                raise ValueError(f"{topic} lacks the value {key!r}")
-        try:
-            number = int(v["number"])
-        except ValueError:
-            raise ValueError(f"{topic} value 'number' must be an integer; got "
-                             f"{v['number']!r}") from None  # fmt: skip
-        return cls(v["key"], v.get("result", msg.message), number, _flag(v, "final", topic),
-                   msg.hardware_id)  # fmt: skip
+        if "key" not in v:
+            raise ValueError(f"{topic} lacks the value 'key'")
+        numbers = {}
+        for name, default in (("number", None), ("started", "0")):
+            raw = v.get(name, default)
+            if raw is None:
+                raise ValueError(f"{topic} lacks the value {name!r} (an integer)")
+            try:
+                numbers[name] = int(raw)
+            except ValueError:
+                raise ValueError(f"{topic} value {name!r} must be an integer; got "
+                                 f"{raw!r}") from None  # fmt: skip
+        final = _flag({"final": v.get("final", "true")}, "final", topic)
+        return cls(v["key"], v.get("result", msg.message), numbers["number"], final,
+                   msg.hardware_id, numbers["started"])  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -15,9 +15,9 @@ is lost counts once the sim announces the episode it started on hsr/episode (its
 rebuilt as the sim writes it), so "next" and "discard" report the episode all the same.
 next and discard run one at a time, in order: a key that comes while the one before is under
 way waits for its answers and for the episode it started to be announced (SEQUENCED). A
-discard goes to the episode the recorder heard last: while the recorder has not heard the one
-this node has seen start, it waits LOST_ANSWER_GRACE s, then is refused (nothing discarded)
-rather than hit the episode before.
+discard goes to the episode the recorder heard last: while this node and the recorder have not
+heard the same episode start (or the last reset's has reached neither), it waits
+LOST_ANSWER_GRACE s, then is refused (nothing discarded) rather than hit another episode.
 
   pub  dart/supervisor/cmd_vel (TwistStamped)      the clean label, stamped like its observation
   pub  dart/teleop/status      (DiagnosticStatus)  latched: source, input state, paused, last key
@@ -117,6 +117,7 @@ class Teleop(Node):
         self.status_pub = self.create_publisher(DiagnosticStatus, names.TELEOP_STATUS,
                                                 qos.LATCHED_QOS)  # fmt: skip
         self.key_results = 0  # results published on dart/teleop/key_results
+        self.started = time.time_ns()  # tells this process's results from a restarted one's
         self.key_result_pub = self.create_publisher(DiagnosticStatus, names.KEY_RESULTS,
                                                     qos.EVENT_LOG_QOS)  # fmt: skip
         self.reset_client = self.create_client(Trigger, names.RESET)
@@ -179,28 +180,33 @@ class Teleop(Node):
             with self._pending_lock:
                 before = self._running or (self._queued[-1] if self._queued else None)
                 if key == "discard" and before is None and not self._awaiting():
-                    behind = self._recorder_behind()
-                    if behind is not None:  # a moment for the recorder to hear the episode
-                        self._started = (behind, time.monotonic() + LOST_ANSWER_GRACE)
+                    ahead = self._discard_target()
+                    if ahead is not None:  # a moment for both to hear the same episode
+                        self._started = (ahead, time.monotonic() + LOST_ANSWER_GRACE)
                 if before is not None or self._awaiting():
                     self._queued.append(key)
                     waits = f"{before} to be done" if before else self._awaited()
                 else:
                     self._running, waits = key, None
             if waits:
-                self._report(key, f"waits for {waits}", ends=False)
+                self._report(key, f"waits for {waits}", ends=False, final=False)
                 return
         getattr(self, f"_key_{key}")()
 
     def _awaiting(self) -> bool:
-        """Whether the episode the last reset started has still to reach this node and the
-        recorder, if one runs: a discard goes to the episode the recorder heard last."""
+        """Whether an episode (the one the last reset started, or the newer one of this node's
+        and the recorder's for a discard) has still to reach this node and the recorder, if
+        one runs: a discard goes to the episode the recorder heard last. Met, it is forgotten
+        (a restarted sim numbers its episodes from 0 again)."""
         if self._started is None:
             return False
         episode, give_up = self._started
         heard = self.episode is not None and self.episode.episode >= episode
         recorded = self.recorder_episode is None or self.recorder_episode >= episode
-        return not (heard and recorded) and time.monotonic() < give_up
+        if heard and recorded:
+            self._started = None
+            return False
+        return time.monotonic() < give_up
 
     def _awaited(self) -> str:
         """What `_awaiting` waits for, in words."""
@@ -209,12 +215,33 @@ class Teleop(Node):
             return f"the recorder to hear episode {episode} start"
         return f"episode {episode} to start"
 
-    def _recorder_behind(self) -> int | None:
-        """The episode this node has heard start when the recorder (if one runs) has not
-        heard it yet; else None. A discard goes to the episode the recorder heard last."""
-        if self.episode is None or self.recorder_episode is None:
+    def _discard_target(self) -> int | None:
+        """The episode a discard must wait for when this node and the recorder (if one runs)
+        have not both heard the same one start, or when the last reset's episode has reached
+        neither yet; else None."""
+        mine = self.episode.episode if self.episode is not None else -1
+        its = self.recorder_episode if self.recorder_episode is not None else mine
+        named = self._started[0] if self._started is not None else -1
+        target = max(mine, its, named)
+        return target if (mine, its) != (target, target) else None
+
+    def _discard_refusal(self) -> str | None:
+        """Why a discard now would hit another episode than the one meant (the newest one
+        this node, the recorder or the last reset's answer names), or None. Consumes the
+        reset's episode it waited for: a second press goes by what the nodes heard."""
+        target = self._discard_target()
+        self._started = None
+        if target is None:
             return None
-        return self.episode.episode if self.recorder_episode < self.episode.episode else None
+        mine = self.episode.episode if self.episode is not None else -1
+        its = self.recorder_episode
+        heard = "has heard no episode" if its < 0 else f"heard episode {its} last"
+        if its < target:
+            why = f"the recorder has not heard episode {target} start (it {heard})"
+            return f"{why}, so it would discard {'nothing' if its < 0 else 'that one'}"
+        seen = "has seen no episode" if mine < 0 else f"saw episode {mine} last"
+        return (f"this teleop has not heard episode {target} start (it {seen}), so it would "
+                "re-record another start")  # fmt: skip
 
     def _run_queued(self) -> None:
         """The first waiting SEQUENCED key, once the one before is done (executor thread)."""
@@ -228,15 +255,13 @@ class Teleop(Node):
         self._call(self.reset_client, Trigger.Request(), "next")
 
     def _key_discard(self) -> None:
-        behind = self._recorder_behind()
-        if behind is not None:  # it would discard the episode before, a recorded one
-            self._report(
-                "discard",
-                f"not carried out: the recorder has not heard episode "
-                f"{behind} start (it heard episode {self.recorder_episode} last), so "
-                "it would discard that one; nothing discarded: press discard again",
-            )
-            return
+        if self.discard_client.service_is_ready():  # (else: "no ... service", as before)
+            with self._pending_lock:
+                refusal = self._discard_refusal()
+            if refusal is not None:  # it would hit another episode, a recorded one
+                self._report("discard", f"not carried out: {refusal}; nothing discarded: "
+                             "press discard again")  # fmt: skip
+                return
         seed = self.episode.seed if self.episode is not None else None
 
         def discarded(response):
@@ -339,13 +364,14 @@ class Teleop(Node):
                             self.pub.get_subscription_count(),
                             latched=held is not None and held.latched)  # fmt: skip
 
-    def _report(self, key: str, result: str, *, ends: bool = True) -> None:
-        """Publish a key's result; `ends`: its last (a SEQUENCED key's then lets the next go)."""
+    def _report(self, key: str, result: str, *, ends: bool = True, final: bool = True) -> None:
+        """Publish a key's result. `ends`: the running SEQUENCED key's last (the next waiting
+        one may go); `final`: nothing more follows for this press (false: it waits its turn)."""
         self.get_logger().info(f"{key}: {result}")
         with self._pending_lock:  # numbered and sent in the order reported
             number, self.key_results = self.key_results, self.key_results + 1
             self.key_result_pub.publish(
-                KeyResult(key, result, number, ends, self.status.source).to_msg()
+                KeyResult(key, result, number, final, self.source_name, self.started).to_msg()
             )
             self.status = self._current_status(key, result)
             self.status_pub.publish(self.status.to_msg())
@@ -356,12 +382,13 @@ class Teleop(Node):
 
     def publish_status(self) -> None:
         """On a change of the input, pause or matched listeners (checked every 0.2 s)."""
-        status = self._current_status(self.status.key, self.status.result)
-        changed = (status.input, status.paused, status.listeners, status.latched)
-        if changed != (self.status.input, self.status.paused, self.status.listeners,
-                       self.status.latched):  # fmt: skip
-            self.status_pub.publish(status.to_msg())
-        self.status = status
+        with self._pending_lock:  # not over a key's result that another thread reports
+            status = self._current_status(self.status.key, self.status.result)
+            changed = (status.input, status.paused, status.listeners, status.latched)
+            if changed != (self.status.input, self.status.paused, self.status.listeners,
+                           self.status.latched):  # fmt: skip
+                self.status_pub.publish(status.to_msg())
+            self.status = status
 
     def _close_source(self) -> None:
         if hasattr(self.source, "close"):
