@@ -235,8 +235,8 @@ class Teleop(Node):
             return None
         mine = self.episode.episode if self.episode is not None else -1
         its = self.recorder_episode
-        heard = "has heard no episode" if its < 0 else f"heard episode {its} last"
-        if its < target:
+        if its is not None and its < target:
+            heard = "has heard no episode" if its < 0 else f"heard episode {its} last"
             why = f"the recorder has not heard episode {target} start (it {heard})"
             return f"{why}, so it would discard {'nothing' if its < 0 else 'that one'}"
         seen = "has seen no episode" if mine < 0 else f"saw episode {mine} last"
