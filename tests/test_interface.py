@@ -79,7 +79,7 @@ def test_recorder_status_round_trips():
     assert RecorderStatus.from_msg(heard.to_msg()) == heard  # `episode` is no topic
     older = heard.to_msg()
     older.values = [kv for kv in older.values if kv.key != "episode"]  # an older recorder's
-    assert RecorderStatus.from_msg(older).episode == -1
+    assert RecorderStatus.from_msg(older).episode is None  # not known: nothing waits for it
 
 
 def test_the_manifest_has_one_writer_and_one_reader(tmp_path):

@@ -132,7 +132,8 @@ class RecorderStatus:
 
     On the wire, topic keys are resolved names (they start with `/`); `paused` is
     `true`/`false`; each drop count is `drops/<kind>`; `episode` is the sim's episode of the
-    latest hsr/episode status taken in (-1: none yet; absent from older recorders).
+    latest hsr/episode status taken in (-1: none yet; absent from older recorders, read as
+    None: who heard what is then not known).
     """
 
     matched: dict = field(default_factory=dict)  # resolved topic -> matched publishers
@@ -142,7 +143,7 @@ class RecorderStatus:
     # unassigned (no stamp), paused (not written while paused), unmatched (observations or
     # commands without their partner, in closed episodes)
     drops: dict = field(default_factory=dict)
-    episode: int = -1  # the sim's episode it heard last: a discard now goes to that one
+    episode: int | None = -1  # the sim's episode it heard last: a discard now goes to that one
 
     @property
     def message(self) -> str:
@@ -156,7 +157,8 @@ class RecorderStatus:
         msg = DiagnosticStatus(name="recorder", message=self.message)
         msg.values = [KeyValue(key=t, value=str(n)) for t, n in self.matched.items()]
         msg.values.append(KeyValue(key="paused", value=_text(self.paused)))
-        msg.values.append(KeyValue(key="episode", value=str(self.episode)))
+        if self.episode is not None:
+            msg.values.append(KeyValue(key="episode", value=str(self.episode)))
         msg.values += [KeyValue(key=f"drops/{k}", value=str(n)) for k, n in self.drops.items()]
         return msg
 
@@ -179,7 +181,8 @@ class RecorderStatus:
             elif key != "episode":
                 matched[key] = number
         stopped = None if msg.message in ("recording", "paused") else msg.message
-        return cls(matched, stopped, paused, drops, int(values.get("episode", -1)))
+        episode = int(values["episode"]) if "episode" in values else None
+        return cls(matched, stopped, paused, drops, episode)
 
 
 TRAINER_STATES = ("idle", "training", "done", "failed")

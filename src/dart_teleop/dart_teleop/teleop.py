@@ -128,7 +128,8 @@ class Teleop(Node):
         self.create_subscription(String, names.OPERATOR_KEY, self.key_callback, 10)
         self.create_subscription(DiagnosticStatus, names.EPISODE, self.episode_callback,
                                  qos.LATCHED_QOS)  # fmt: skip
-        self.recorder_episode = None  # the sim episode the recorder heard last (None: no recorder)
+        # The sim episode the recorder heard last (None: no recorder, or one too old to say).
+        self.recorder_episode = None
         self.create_subscription(DiagnosticStatus, names.RECORDER_STATUS, self.recorder_callback,
                                  qos.LATCHED_QOS)  # fmt: skip
         self.source = factory(self, self.publish_label)
