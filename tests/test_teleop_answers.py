@@ -235,11 +235,13 @@ def test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent(
 
 
 # A reader of dart/teleop/key_results (and of dart/teleop/status, as the session's monitor read
-# key results before) in a process of its own, which the test starves (SIGSTOP).
+# key results before, and of a busy topic) in a process of its own, which the test starves
+# (SIGSTOP).
 KEY_READER = """
 import signal, sys, rclpy
 from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticStatus
+from std_msgs.msg import String
 from dart_interface import names, qos
 from dart_interface.status import KeyResult, TeleopStatus
 rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -253,6 +255,7 @@ def status(m):
     out.write(f"status|{s.key}|{s.result}\\n")
 node.create_subscription(DiagnosticStatus, names.KEY_RESULTS, result, qos.EVENT_LOG_QOS)
 node.create_subscription(DiagnosticStatus, names.TELEOP_STATUS, status, qos.LATCHED_EVENTS_QOS)
+node.create_subscription(String, "busy", lambda m: None, 10)
 signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 while True:
     rclpy.spin_once(node, timeout_sec=0.1)
@@ -261,11 +264,14 @@ while True:
 
 def test_a_reader_that_ran_late_gets_every_key_result_in_order(reset_server, teleop, domain,
                                                                 tmp_path):  # fmt: skip
-    """Four keys are answered while a reader is stopped (SIGSTOP: starved of CPU). On
-    dart/teleop/key_results it gets each result once, numbered in order, the two identical
-    ones too. (Here its dart/teleop/status reader got each status as well, 2 of 2 runs: the
-    transport held them for it. That latched writer keeps only the latest, so one it could
-    not deliver at once is lost, as hsr/episode's were in test_sim_node.)"""
+    """Four keys are answered while a reader is stopped (SIGSTOP: starved of CPU) and 2,000
+    messages of 1 kB on a topic it reads come after each (a session reads hsr/episode at the
+    control rate). On dart/teleop/key_results it gets each result once, numbered in order,
+    the two identical ones too. Its dart/teleop/status reader got 3 of the 7 statuses in 3 of
+    3 runs (the initial one, the first result and the last): that latched writer keeps only
+    the latest, so what it could not deliver at once (the reader's buffers full) is lost.
+    Without the busy topic it got all 7 (2 of 2 runs): the transport held them. The status
+    is not asserted: what the transport holds is Fast DDS's."""
     lines = tmp_path / "keys.txt"
 
     def heard(kind):
@@ -278,12 +284,18 @@ def test_a_reader_that_ran_late_gets_every_key_result_in_order(reset_server, tel
         wait_for(teleop.reset_client.service_is_ready, 10)
         wait_for(lambda: teleop.key_result_pub.get_subscription_count() >= 1
                  and teleop.status_pub.get_subscription_count() >= 1, 30)  # fmt: skip
+        from std_msgs.msg import String
+
+        busy = teleop.create_publisher(String, "busy", 10)  # from the teleop's participant
+        wait_for(lambda: busy.get_subscription_count() >= 1, 30)
         time.sleep(1.0)  # the reader's side matches within moments of the teleop's
         reader.send_signal(signal.SIGSTOP)
         for key in ("next", "next", "pause", "pause"):
             seen = len(teleop.reports)
             teleop.request_episode_key(key)
             wait_for(lambda seen=seen: len(teleop.reports) > seen, 15)
+            for _ in range(2000):
+                busy.publish(String(data="x" * 1000))
         time.sleep(0.5)
         expected = [[str(n), key, result, "True"] for n, (key, result) in enumerate(teleop.reports)]
         reader.send_signal(signal.SIGCONT)
