@@ -248,6 +248,16 @@ def test_the_page_drives_the_robot_and_every_release_stops_it(tmp_path, domain, 
         page.keyboard.up("i")
         probe.wait_command(probe.executed, False, first, 10, "a zero after its key-up")
 
+        # Each episode key's result reaches the page (dart/teleop/key_results), not only the
+        # latest: two resets at once, both answered, are both shown.
+        page.keyboard.press("n")
+        page.keyboard.press("n")
+        page.wait_for_function(
+            "(document.getElementById('lastkey').textContent.match(/next: episode \\d+ seed/g)"
+            " || []).length >= 2",
+            timeout=30000,
+        )
+
         # Closing the page while a key is held stops the robot.
         mark = len(probe.executed)
         page.keyboard.down("i")

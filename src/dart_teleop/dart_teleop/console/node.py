@@ -26,7 +26,8 @@ source. With several pages open, the one that started moving last drives.
 
   sub  hsr/head_camera/image_raw, hsr/episode, hsr/episode_end, dart/supervisor/cmd_vel,
        hsr/cmd_vel, dart/sigma,
-       dart/{recorder,teleop,injector,trainer}/status
+       dart/{recorder,teleop,injector,trainer}/status, dart/teleop/key_results (the last
+       KEY_LOG episode keys' results, shown on the page)
   pub  dart/console/cmd   (TwistStamped)  the browser operator's command (read by the console
                                           source)
   pub  dart/operator/key  (String)        episode keys
@@ -46,7 +47,7 @@ import secrets
 import sys
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 
 import cv2
 import numpy as np
@@ -66,6 +67,7 @@ from dart_interface.params import ParamSpec, declare_parameters
 from dart_interface.status import (
     EpisodeStatus,
     InjectorStatus,
+    KeyResult,
     RecorderStatus,
     TeleopStatus,
     TrainerStatus,
@@ -91,6 +93,7 @@ PARAMS = (
 )  # fmt: skip
 COMMAND_PERIOD = 0.05  # s: the command is republished at 20 Hz while non-zero
 STATE_PERIOD = 0.1  # s between state messages to the pages
+KEY_LOG = 5  # episode keys' results the pages are shown, newest last
 TOKEN = re.compile(r"[A-Za-z0-9_-]{8,128}")
 # Why a page's keys or gamepad are latched (OperatorInput._block), as its text says it.
 CONNECTED = "when the page connected"
@@ -329,6 +332,10 @@ class ConsoleNode(Node):
         # Every end, whatever hsr/episode this node missed while it ran late.
         self.create_subscription(DiagnosticStatus, names.EPISODE_END, self._end,
                                  qos.EVENT_LOG_QOS)  # fmt: skip
+        # Every key result, also those that came and went between two state messages.
+        self.key_log = deque(maxlen=KEY_LOG)  # (teleop start, number, "key: result")
+        self.create_subscription(DiagnosticStatus, names.KEY_RESULTS, self._key_result,
+                                 qos.EVENT_LOG_QOS)  # fmt: skip
         self._wake = self.create_guard_condition(self._flush)
         self.create_timer(COMMAND_PERIOD, self._tick)
         self.create_timer(STATE_PERIOD, self._push_state)
@@ -447,6 +454,16 @@ class ConsoleNode(Node):
             return
         self.outcomes[status.episode] = (True, status.success)
 
+    def _key_result(self, msg) -> None:
+        try:
+            result = KeyResult.from_msg(msg)
+        except ValueError as err:
+            self._refuse(names.KEY_RESULTS, str(err))
+            return
+        entry = (result.started, result.number, f"{result.key}: {result.result}")
+        if entry not in self.key_log:  # (a history resent after a match lost and found again)
+            self.key_log.append(entry)
+
     def _refuse(self, topic: str, why: str) -> None:
         self.problems[topic] = why
         if line := self.errors.line(f"{topic}: {why}"):
@@ -482,6 +499,7 @@ class ConsoleNode(Node):
             "teleop": None if t is None else {
                 "source": t.source, "input": t.input, "paused": t.paused, "key": t.key,
                 "result": t.result, "labels": t.labels, "latched": t.latched},
+            "keys": [text for _, _, text in self.key_log],
             "trainer": None if self.trainer is None else {
                 "round": self.trainer.round, "state": self.trainer.state,
                 "message": self.trainer.message},

@@ -261,7 +261,9 @@ function render(s) {
   $("drops").textContent = r ? (drops.length ? drops.map(([k, n]) => `${k} ${n}`).join(", ") : "none reported") : "-";
   const t = s.teleop;
   $("teleop").textContent = t ? `${t.input} (source ${t.source}, ${t.labels} labels)` : "no status";
-  $("lastkey").textContent = t && t.key ? `${t.key}: ${t.result}` : "-";
+  // Every key's result (dart/teleop/key_results), newest last; else the teleop's latest.
+  $("lastkey").textContent = s.keys && s.keys.length ? s.keys.join("\n")
+    : (t && t.key ? `${t.key}: ${t.result}` : "-");
   $("paused").classList.toggle("hidden", !(t && t.paused));
   const c = s.console;
   if (!held.size) $("input").textContent = `${c.input}; speeds ${c.speeds[0].toFixed(2)} m/s, ${c.speeds[1].toFixed(2)} rad/s`;
