@@ -72,6 +72,18 @@ def held_by(pid: int) -> set[str]:
     return held
 
 
+def locked(name: str) -> bool:
+    """Whether a living process holds the lock file `name` of SHM_DIR (the launcher's rule)."""
+    try:
+        with open(SHM_DIR / name, "rb") as fd:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except FileNotFoundError:
+        return False
+    return False
+
+
 def wait_for_held(pid: int, timeout: float = 30.0) -> set[str]:
     deadline = time.monotonic() + timeout
     while not held_by(pid) and time.monotonic() < deadline:
@@ -103,8 +115,13 @@ def test_a_sigkilled_nodes_segments_go_when_it_is_stopped_a_living_ones_stay(dom
         files = inodes(own)
         assert node.stop() == -signal.SIGKILL  # ... until the launcher sees it was killed
         # Gone: a name seen again is a new file of another participant (a port number is
-        # taken again at once: the living sim, or another test's node, opens it anew).
-        left = {name for name, inode in inodes(own).items() if files[name] == inode}
+        # taken again at once: the living sim, or another test's node, opens it anew), or
+        # the same file that another participant took over before the launcher looked: the
+        # kill freed its lock, and a new participant locks a free port's files as it finds
+        # them. Locked, it is not the killed one's. (CI35 failed here on
+        # fastrtps_port7001_el, locked or not is not known; unlocked, it still fails.)
+        left = {name for name, inode in inodes(own).items()
+                if files[name] == inode and not locked(name)}  # fmt: skip
         assert not left, left
         # The living sim's (locked) files are all still there, and it still runs.
         assert living <= segments() and alive.alive(), living - segments()
