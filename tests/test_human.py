@@ -10,7 +10,13 @@ import pytest
 from dart_bringup import session
 from dart_interface.human import HeldCommand
 from dart_interface.keys import EPISODE_KEYS, check_key
-from dart_interface.status import InjectorStatus, KeyResult, RecorderStatus, TeleopStatus
+from dart_interface.status import (
+    InjectorStatus,
+    KeyResult,
+    NewKeyResults,
+    RecorderStatus,
+    TeleopStatus,
+)
 from dart_teleop.keymap import MOVE_BINDINGS, Speeds
 from hsr_sim.expert import GAIN
 from hsr_sim.human import PersonModel, adapted_gain
@@ -215,6 +221,36 @@ def test_key_results_round_trip_and_a_bad_one_names_its_value():
     msg.values = [v for v in msg.values if v.key != "key"]
     with pytest.raises(ValueError, match=r"dart/teleop/key_results lacks the value 'key'"):
         KeyResult.from_msg(msg)
+
+
+def test_a_key_result_taken_in_already_is_not_new_a_restarted_teleops_are():
+    seen = NewKeyResults()
+    first, second = KeyResult("next", "a", 0, started=1), KeyResult("next", "b", 1, started=1)
+    assert seen.take(first) and seen.take(second)
+    assert not seen.take(first) and not seen.take(second)  # a resent history
+    assert seen.take(KeyResult("next", "c", 0, started=2))  # another teleop process: from 0
+
+
+def test_the_session_says_each_key_result_once_and_names_a_bad_one(capsys):
+    """The session's monitor on dart/teleop/key_results (its callbacks; the graph's own in
+    test_session): a result resent is not said again, a bad one is refused by name."""
+    subscriptions = {}
+    driver = types.SimpleNamespace(
+        subscribe=lambda cls, topic, callback, profile: subscriptions.update({topic: callback})
+    )
+    monitor = session.Monitor(driver)
+    results = subscriptions["dart/teleop/key_results"]
+    msg = KeyResult("pause", "resumed", 0, started=5).to_msg()
+    results(msg)
+    results(msg)
+    bad = KeyResult("next", "x", 1).to_msg()
+    bad.values = [v for v in bad.values if v.key != "number"]
+    results(bad)
+    said = capsys.readouterr().out
+    assert said.count("session: pause: resumed") == 1, said
+    assert "a key result on dart/teleop/key_results was refused: dart/teleop/key_results lacks " \
+           "the value 'number'" in said  # fmt: skip
+    assert monitor.teleop is None
 
 
 def test_a_bad_operator_status_names_its_value():

@@ -110,128 +110,116 @@ def test_an_answer_that_came_while_the_teleop_ran_late_is_taken_not_timed_out(re
     assert reset_server.requests == 1 and teleop.pending == []
 
 
-def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode(
-    reset_server, teleop, ros_context, monkeypatch
-):
-    """`n` then `d` at once. The recorder discards the episode it heard last, so the discard
-    waits until the recorder's status says it has heard the episode the reset started, not
-    only until the teleop has. The recorder is stood in for (its discard service and status;
-    a real one cannot be made to lag on one topic at will)."""
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from std_srvs.srv import Trigger
+class StandInRecorder:
+    """The recorder's discard service and status, stood in for on the test's context: a real
+    one cannot be made to lag on one topic at will. `discards`: when each call came."""
 
-    from dart_interface import names
-    from dart_interface.qos import LATCHED_QOS
-    from dart_interface.status import RecorderStatus
+    def __init__(self, context):
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from std_srvs.srv import Trigger
 
-    # Past the test's 0.8 s and any stall of a loaded machine: given up on, the discard is
-    # refused (test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent).
-    monkeypatch.setattr(teleop_module, "LOST_ANSWER_GRACE", 10.0)
-    recorder = rclpy.create_node("recorder", context=ros_context)
-    status = recorder.create_publisher(DiagnosticStatus, names.RECORDER_STATUS, LATCHED_QOS)
-    discards = []
+        from dart_interface import names
+        from dart_interface.qos import LATCHED_QOS
 
-    def discard(request, response):
-        discards.append(time.monotonic())
+        self.node = rclpy.create_node("recorder", context=context)
+        self.status = self.node.create_publisher(DiagnosticStatus, names.RECORDER_STATUS,
+                                                 LATCHED_QOS)  # fmt: skip
+        self.discards = []
+        self.node.create_service(Trigger, names.RECORDER_DISCARD, self._discard)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self.thread.start()
+
+    def _discard(self, request, response):
+        self.discards.append(time.monotonic())
         response.success, response.message = True, "moved to discarded/episode_0001"
         return response
 
-    recorder.create_service(Trigger, names.RECORDER_DISCARD, discard)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(recorder)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
+    def heard(self, episode: int, teleop) -> None:
+        """Say it has heard `episode` last; wait until the teleop knows."""
+        from dart_interface.status import RecorderStatus
+
+        self.status.publish(RecorderStatus(episode=episode).to_msg())
+        wait_for(lambda: teleop.recorder_episode == episode, 10)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5)
+        self.thread.join(5)
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def recorder(ros_context, teleop):
+    """A stand-in recorder that has heard no episode yet, the teleop's clients ready."""
+    stand_in = StandInRecorder(ros_context)
     try:
-        status.publish(RecorderStatus(episode=-1).to_msg())  # it has heard no episode yet
-        wait_for(lambda: teleop.recorder_episode == -1, 10)
+        stand_in.heard(-1, teleop)
         wait_for(lambda: teleop.reset_client.service_is_ready()
                  and teleop.discard_client.service_is_ready(), 10)  # fmt: skip
         time.sleep(0.5)  # a fresh client's first call can beat the server's match of it
-        reset_server.answer = None  # as the sim answers: "episode 0 seed 100"
-        teleop.request_episode_key("next")
-        teleop.request_episode_key("discard")
-        wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
-        time.sleep(0.8)  # the teleop has heard episode 0 start; the recorder has not
-        assert discards == []
-        status.publish(RecorderStatus(episode=0).to_msg())
-        wait_for(lambda: discards, 5)
+        yield stand_in
     finally:
-        executor.shutdown(timeout_sec=5)
-        thread.join(5)
-        recorder.destroy_node()
+        stand_in.close()
+
+
+def test_a_discard_after_next_waits_until_the_recorder_has_heard_the_new_episode(
+    reset_server, teleop, recorder, monkeypatch
+):
+    """`n` then `d` at once. The recorder discards the episode it heard last, so the discard
+    waits until the recorder's status says it has heard the episode the reset started, not
+    only until the teleop has."""
+    # Past the test's 0.8 s and any stall of a loaded machine: given up on, the discard is
+    # refused (test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent).
+    monkeypatch.setattr(teleop_module, "LOST_ANSWER_GRACE", 10.0)
+    reset_server.answer = None  # as the sim answers: "episode 0 seed 100"
+    teleop.request_episode_key("next")
+    teleop.request_episode_key("discard")
+    wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
+    time.sleep(0.8)  # the teleop has heard episode 0 start; the recorder has not
+    assert recorder.discards == []
+    recorder.heard(0, teleop)
+    wait_for(lambda: recorder.discards, 5)
     assert teleop.reports[0] == ("discard", "waits for next to be done")
 
 
 def test_a_discard_the_recorder_cannot_aim_at_the_episode_is_refused_not_sent(
-    reset_server, teleop, ros_context
+    reset_server, teleop, recorder
 ):
     """`d` while the recorder has not heard the episode the teleop saw start: the recorder
     discards the episode it heard last, a recorded one. The discard waits LOST_ANSWER_GRACE
     for the recorder, then is refused with what it would have hit; nothing is discarded.
     Once both have heard the same episode, `d` goes at once. A recorder ahead of the teleop
     is waited for in the same way (the teleop would re-record the start it saw)."""
-    from diagnostic_msgs.msg import DiagnosticStatus
-    from std_srvs.srv import Trigger
+    reset_server.answer = None
+    assert press(teleop, "next")[0] == "episode 0 seed 100"
+    wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
+    time.sleep(LOST_ANSWER_GRACE + 0.3)  # the reset's own wait is over
+    refused = "; nothing discarded: press discard again"
 
-    from dart_interface import names
-    from dart_interface.qos import LATCHED_QOS
-    from dart_interface.status import RecorderStatus
-
-    recorder = rclpy.create_node("recorder", context=ros_context)
-    status = recorder.create_publisher(DiagnosticStatus, names.RECORDER_STATUS, LATCHED_QOS)
-    discards = []
-
-    def discard(request, response):
-        discards.append(time.monotonic())
-        response.success, response.message = True, "moved to discarded/episode_0000"
-        return response
-
-    recorder.create_service(Trigger, names.RECORDER_DISCARD, discard)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(recorder)
-    thread = threading.Thread(target=executor.spin, daemon=True)
-    thread.start()
-    try:
-        status.publish(RecorderStatus(episode=-1).to_msg())
-        wait_for(lambda: teleop.recorder_episode == -1, 10)
-        wait_for(lambda: teleop.reset_client.service_is_ready()
-                 and teleop.discard_client.service_is_ready(), 10)  # fmt: skip
-        time.sleep(0.5)  # a fresh client's first call can beat the server's match of it
-        reset_server.answer = None
-        assert press(teleop, "next")[0] == "episode 0 seed 100"
-        wait_for(lambda: teleop.episode is not None and teleop.episode.episode == 0, 10)
-        time.sleep(LOST_ANSWER_GRACE + 0.3)  # the reset's own wait is over
-        refused = "; nothing discarded: press discard again"
-
-        def discard_refused(waits: str, why: str) -> None:
-            seen, start = len(teleop.reports), time.monotonic()
-            teleop.request_episode_key("discard")
-            wait_for(lambda: len(teleop.reports) >= seen + 2, 15)
-            took = time.monotonic() - start
-            assert teleop.reports[seen:] == [
-                ("discard", f"waits for {waits}"),
-                ("discard", f"not carried out: {why}{refused}"),
-            ]
-            assert took >= LOST_ANSWER_GRACE and discards == []
-
-        discard_refused("the recorder to hear episode 0 start",
-                        "the recorder has not heard episode 0 start (it has heard no episode), "
-                        "so it would discard nothing")  # fmt: skip
-        status.publish(RecorderStatus(episode=1).to_msg())  # ahead of the teleop
-        wait_for(lambda: teleop.recorder_episode == 1, 10)
-        discard_refused("episode 1 to start", "this teleop has not heard episode 1 start (it "
-                        "saw episode 0 last), so it would re-record another start")  # fmt: skip
-        status.publish(RecorderStatus(episode=0).to_msg())
-        wait_for(lambda: teleop.recorder_episode == 0, 10)
-        seen = len(teleop.reports)
+    def discard_refused(waits: str, why: str) -> None:
+        seen, start = len(teleop.reports), time.monotonic()
         teleop.request_episode_key("discard")
-        wait_for(lambda: discards, 5)
-        assert all(key != "discard" or not text.startswith("waits")
-                   for key, text in teleop.reports[seen:])  # fmt: skip
-    finally:
-        executor.shutdown(timeout_sec=5)
-        thread.join(5)
-        recorder.destroy_node()
+        wait_for(lambda: len(teleop.reports) >= seen + 2, 15)
+        took = time.monotonic() - start
+        assert teleop.reports[seen:] == [
+            ("discard", f"waits for {waits}"),
+            ("discard", f"not carried out: {why}{refused}"),
+        ]
+        assert took >= LOST_ANSWER_GRACE and recorder.discards == []
+
+    discard_refused("the recorder to hear episode 0 start",
+                    "the recorder has not heard episode 0 start (it has heard no episode), "
+                    "so it would discard nothing")  # fmt: skip
+    recorder.heard(1, teleop)  # ahead of the teleop
+    discard_refused("episode 1 to start", "this teleop has not heard episode 1 start (it "
+                    "saw episode 0 last), so it would re-record another start")  # fmt: skip
+    recorder.heard(0, teleop)
+    seen = len(teleop.reports)
+    teleop.request_episode_key("discard")
+    wait_for(lambda: recorder.discards, 5)
+    assert all(key != "discard" or not text.startswith("waits")
+               for key, text in teleop.reports[seen:])  # fmt: skip
 
 
 # A reader of dart/teleop/key_results (and of dart/teleop/status, as the session's monitor read

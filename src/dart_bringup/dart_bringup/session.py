@@ -50,7 +50,7 @@ from dart_bringup.launch import ChildDied, NodeSpec, free_domain
 from dart_interface import names, qos
 from dart_interface.manifest import ManifestError, read_manifest
 from dart_interface.messages import sigma_from_msg
-from dart_interface.status import KeyResult, TeleopStatus
+from dart_interface.status import KeyResult, NewKeyResults, TeleopStatus
 from dart_interface.supervisors import SupervisorError, load_supervisor, supervisor_names
 from dart_teleop.recorder import open_episodes_note
 from dart_teleop.session import check_data_dir
@@ -309,7 +309,7 @@ class Monitor:
         self.rounds = []  # (round, Sigma) published by the trainer
         self.trainer_state = None
         self.teleop = None
-        self.key_numbers = {}  # a teleop process's start -> the last key result number said
+        self.key_results = NewKeyResults()  # each said once
         driver.subscribe(Float64MultiArray, names.SIGMA, self._sigma, qos.LATCHED_EVENTS_QOS)
         driver.subscribe(DiagnosticStatus, names.TELEOP_STATUS, self._teleop,
                          qos.LATCHED_EVENTS_QOS)  # fmt: skip
@@ -339,10 +339,8 @@ class Monitor:
         except ValueError as err:
             say(f"a key result on {names.KEY_RESULTS} was refused: {err}")
             return
-        if result.number <= self.key_numbers.get(result.started, -1):
-            return  # taken in already (a history resent after a match lost and found again)
-        self.key_numbers[result.started] = result.number
-        say(f"{result.key}: {result.result}")
+        if self.key_results.take(result):
+            say(f"{result.key}: {result.result}")
 
     def poll(self) -> None:
         driver = self.driver

@@ -13,6 +13,7 @@ __all__ = [
     "EpisodeStatus",
     "InjectorStatus",
     "KeyResult",
+    "NewKeyResults",
     "RecorderStatus",
     "TeleopStatus",
     "TrainerStatus",
@@ -310,6 +311,21 @@ class KeyResult:
         final = _flag({"final": v.get("final", "true")}, "final", topic)
         return cls(v["key"], v.get("result", msg.message), numbers["number"], final,
                    msg.hardware_id, numbers["started"])  # fmt: skip
+
+
+class NewKeyResults:
+    """Tells a reader's new key results from ones it has taken in already (a history resent
+    after a match lost and found again): per teleop process (`started`), the highest number."""
+
+    def __init__(self):
+        self._last = {}  # started -> the highest number taken in
+
+    def take(self, result: KeyResult) -> bool:
+        """Whether `result` is new; from now on it is taken in."""
+        if result.number <= self._last.get(result.started, -1):
+            return False
+        self._last[result.started] = result.number
+        return True
 
 
 @dataclass(frozen=True)

@@ -68,6 +68,7 @@ from dart_interface.status import (
     EpisodeStatus,
     InjectorStatus,
     KeyResult,
+    NewKeyResults,
     RecorderStatus,
     TeleopStatus,
     TrainerStatus,
@@ -333,7 +334,8 @@ class ConsoleNode(Node):
         self.create_subscription(DiagnosticStatus, names.EPISODE_END, self._end,
                                  qos.EVENT_LOG_QOS)  # fmt: skip
         # Every key result, also those that came and went between two state messages.
-        self.key_log = deque(maxlen=KEY_LOG)  # (teleop start, number, "key: result")
+        self.key_log = deque(maxlen=KEY_LOG)  # "key: result", newest last
+        self.key_results = NewKeyResults()
         self.create_subscription(DiagnosticStatus, names.KEY_RESULTS, self._key_result,
                                  qos.EVENT_LOG_QOS)  # fmt: skip
         self._wake = self.create_guard_condition(self._flush)
@@ -460,9 +462,8 @@ class ConsoleNode(Node):
         except ValueError as err:
             self._refuse(names.KEY_RESULTS, str(err))
             return
-        entry = (result.started, result.number, f"{result.key}: {result.result}")
-        if entry not in self.key_log:  # (a history resent after a match lost and found again)
-            self.key_log.append(entry)
+        if self.key_results.take(result):
+            self.key_log.append(f"{result.key}: {result.result}")
 
     def _refuse(self, topic: str, why: str) -> None:
         self.problems[topic] = why
@@ -499,7 +500,7 @@ class ConsoleNode(Node):
             "teleop": None if t is None else {
                 "source": t.source, "input": t.input, "paused": t.paused, "key": t.key,
                 "result": t.result, "labels": t.labels, "latched": t.latched},
-            "keys": [text for _, _, text in self.key_log],
+            "keys": list(self.key_log),
             "trainer": None if self.trainer is None else {
                 "round": self.trainer.round, "state": self.trainer.state,
                 "message": self.trainer.message},
